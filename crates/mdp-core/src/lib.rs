@@ -1,0 +1,53 @@
+//! The vocabulary of apprenticeship learning (Abbeel & Ng, ICML 2004, Sec. 2).
+//!
+//! - [`TabularMdp`]: a finite MDP\R `(S, A, T, gamma, D)`, validated once when built.
+//! - [`Features`]: `phi: S -> [0, 1]^k` (or `S x A -> [0, 1]^k`, footnote 3), and the
+//!   linear [`Reward`] `R = w . phi`.
+//! - [`Policy`] (deterministic or stochastic) and the [`Mixture`] of Sec. 2, whose
+//!   component is chosen once per trajectory.
+//! - [`sample_trajectory`] with a caller's RNG, the [`epsilon_horizon`] of footnote 4.
+//! - Feature expectations `mu(pi) = E[sum_t gamma^t phi(s_t) | pi]` (Eq. 4), exactly by
+//!   [`feature_expectations`], and empirically from trajectories by
+//!   [`empirical_feature_expectations`] (Eq. 5).
+//!
+//! # Exact evaluation
+//! The discounted state visitation `d = sum_t gamma^t (P_pi^T)^t D` solves
+//! `(I - gamma P_pi^T) d = D`, and `mu(pi) = sum_s d(s) sum_a pi(a|s) phi(s, a)`. The
+//! values solve the transposed system `(I - gamma P_pi) V = r_pi`. [`Evaluator`] builds
+//! the sparsity pattern and the symbolic LU of that matrix once per MDP (it does not
+//! depend on the policy) and refactorises numerically per policy.
+//!
+//! # Example
+//! ```
+//! use mdp_core::{feature_expectations, Features, Policy, TabularMdp, Transition};
+//!
+//! // Two states; action 0 stays, action 1 switches. Start in state 0.
+//! let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+//! let mdp = TabularMdp::new(2, 2, 0.9, vec![1.0, 0.0],
+//!     [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)])?;
+//! let phi = Features::from_rows(&[vec![1.0, 0.0], vec![0.0, 1.0]])?;
+//!
+//! // Always switch: states 0, 1, 0, 1, ... so mu = (1, gamma) / (1 - gamma^2).
+//! let switch = Policy::deterministic(vec![1, 1], 2)?;
+//! let mu = feature_expectations(&mdp, &phi, &switch)?;
+//! assert!((mu[0] - 1.0 / (1.0 - 0.81)).abs() < 1e-12);
+//! assert!((mu[1] - 0.9 / (1.0 - 0.81)).abs() < 1e-12);
+//! # Ok::<(), mdp_core::MdpError>(())
+//! ```
+
+mod error;
+mod evaluation;
+mod features;
+mod mdp;
+mod policy;
+mod rollout;
+
+pub use error::{MdpError, Result};
+pub use evaluation::{
+    Evaluator, PolicySystem, discounted_visitation, feature_expectations, features_from_visitation, objective,
+    policy_reward, policy_values,
+};
+pub use features::{FeatureKind, Features, Reward, dot};
+pub use mdp::{SUM_TOLERANCE, SuccessorBlock, TabularMdp, Transition};
+pub use policy::{Mixture, Policy};
+pub use rollout::{Trajectory, empirical_feature_expectations, epsilon_horizon, sample_trajectories, sample_trajectory};
