@@ -1,0 +1,323 @@
+//! The gridworld of Abbeel & Ng (2004), Sec. 5.1 and footnote 7.
+//!
+//! An `n x n` grid (128 in the paper) cut into non-overlapping `m x m` macrocells (16
+//! in the paper, so 64 of them). Four actions try to move north, east, south or west.
+//! With probability `slip` (0.3) the action fails and a move in a compass direction
+//! drawn uniformly from all four happens instead; a move that would leave the grid
+//! leaves the agent where it is. Feature `i` indicates macrocell `i` (one-hot), the
+//! discount is 0.99 and the start state is uniform over all cells.
+//!
+//! # Reading of "results in a random move"
+//! The random move is uniform over the four compass directions and may coincide with
+//! the intended one, so the intended move happens with probability
+//! `1 - slip + slip / 4 = 0.775` and each other direction with `slip / 4 = 0.075`.
+//! There is no "stay" action; the agent stays only when pushed against a wall.
+//!
+//! # True weights (footnote 7)
+//! Each macrocell has, independently, probability 0.9 of weight 0 and 0.1 of a weight
+//! drawn from `U[0, 1]`; the vector is then scaled to `||w*||_1 = 1`, and a draw with
+//! fewer than two non-zero weights is discarded and drawn again. Draws come from a
+//! `StdRng` seeded with the caller's seed, so a seed fixes the instance.
+//!
+//! # Indexing
+//! State `row * size + col`, row 0 at the north edge. Actions `0..4` are
+//! [`NORTH`], [`EAST`], [`SOUTH`], [`WEST`]. Macrocell `(row / m) * ceil(n / m) + col / m`.
+//!
+//! # Example
+//! ```
+//! use envs_gridworld::{Gridworld, GridworldConfig};
+//!
+//! let world = Gridworld::new(&GridworldConfig { size: 32, ..GridworldConfig::default() }, 7)?;
+//! assert_eq!(world.mdp().n_states(), 32 * 32);
+//! assert_eq!(world.features().n_features(), 4); // 2 x 2 macrocells of 16 x 16
+//! let l1: f64 = world.true_weights().iter().map(|w| w.abs()).sum();
+//! assert!((l1 - 1.0).abs() < 1e-12);
+//! # Ok::<(), envs_gridworld::GridworldError>(())
+//! ```
+
+use mdp_core::{Features, MdpError, TabularMdp, Transition};
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+/// Action moving to the row above.
+pub const NORTH: usize = 0;
+/// Action moving to the column on the right.
+pub const EAST: usize = 1;
+/// Action moving to the row below.
+pub const SOUTH: usize = 2;
+/// Action moving to the column on the left.
+pub const WEST: usize = 3;
+
+/// Errors of the gridworld builder.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum GridworldError {
+    /// A parameter is out of its domain.
+    #[error("{name} = {value} is invalid: {why}")]
+    Config {
+        /// Parameter name.
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// What is expected.
+        why: &'static str,
+    },
+    /// The MDP could not be built (a bug if the configuration validated).
+    #[error(transparent)]
+    Mdp(#[from] MdpError),
+}
+
+/// Every number of the gridworld, with the paper's values as defaults.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridworldConfig {
+    /// Cells per side (128).
+    pub size: usize,
+    /// Cells per macrocell side (16).
+    pub macrocell: usize,
+    /// Probability that the action fails and a uniformly random compass move happens (0.3).
+    pub slip: f64,
+    /// Discount factor (0.99).
+    pub gamma: f64,
+    /// Probability that a macrocell gets a non-zero weight (0.1).
+    pub nonzero_probability: f64,
+}
+
+impl Default for GridworldConfig {
+    fn default() -> Self {
+        Self { size: 128, macrocell: 16, slip: 0.3, gamma: 0.99, nonzero_probability: 0.1 }
+    }
+}
+
+impl GridworldConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), GridworldError> {
+        let bad = |name, value: f64, why| Err(GridworldError::Config { name, value, why });
+        if self.size == 0 {
+            return bad("size", 0.0, "expected at least 1 cell per side");
+        }
+        if self.macrocell == 0 || self.macrocell > self.size {
+            return bad("macrocell", self.macrocell as f64, "expected between 1 and the grid size");
+        }
+        if self.n_macrocells() < 2 {
+            return bad("macrocell", self.macrocell as f64, "expected at least 2 macrocells (footnote 7 keeps instances with two non-zero weights)");
+        }
+        if (self.size as u64).pow(2) > u64::from(u32::MAX) {
+            return bad("size", self.size as f64, "expected at most 65535 cells per side");
+        }
+        if !(0.0..=1.0).contains(&self.slip) {
+            return bad("slip", self.slip, "expected a probability in [0, 1]");
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad("gamma", self.gamma, "expected a discount in [0, 1)");
+        }
+        if !(self.nonzero_probability > 0.0 && self.nonzero_probability <= 1.0) {
+            return bad("nonzero_probability", self.nonzero_probability, "expected a probability in (0, 1]");
+        }
+        Ok(())
+    }
+
+    /// Macrocells per side, `ceil(size / macrocell)`.
+    pub fn macrocells_per_side(&self) -> usize {
+        self.size.div_ceil(self.macrocell)
+    }
+
+    /// Number of macrocells, hence of features.
+    pub fn n_macrocells(&self) -> usize {
+        self.macrocells_per_side().pow(2)
+    }
+}
+
+/// One gridworld instance: the MDP\R, the macrocell features and the true weights.
+#[derive(Debug, Clone)]
+pub struct Gridworld {
+    config: GridworldConfig,
+    mdp: TabularMdp,
+    features: Features,
+    true_weights: Vec<f64>,
+}
+
+impl Gridworld {
+    /// Builds the instance of `config` whose true weights are drawn from `seed`.
+    pub fn new(config: &GridworldConfig, seed: u64) -> Result<Self, GridworldError> {
+        config.validate()?;
+        let mut rng = StdRng::seed_from_u64(seed);
+        let true_weights = sample_true_weights(config.n_macrocells(), config.nonzero_probability, &mut rng);
+        Self::with_weights(config, true_weights)
+    }
+
+    /// Builds the instance of `config` with given true weights (one per macrocell).
+    pub fn with_weights(config: &GridworldConfig, true_weights: Vec<f64>) -> Result<Self, GridworldError> {
+        config.validate()?;
+        let mdp = build_mdp(config)?;
+        let features = build_features(config)?;
+        if true_weights.len() != config.n_macrocells() {
+            return Err(MdpError::Length { what: "true weights", got: true_weights.len(), expected: config.n_macrocells() }.into());
+        }
+        Ok(Self { config: config.clone(), mdp, features, true_weights })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &GridworldConfig {
+        &self.config
+    }
+
+    /// The MDP\R.
+    pub fn mdp(&self) -> &TabularMdp {
+        &self.mdp
+    }
+
+    /// One-hot macrocell features.
+    pub fn features(&self) -> &Features {
+        &self.features
+    }
+
+    /// The true weights `w*` (footnote 7), `||w*||_1 = 1`.
+    pub fn true_weights(&self) -> &[f64] {
+        &self.true_weights
+    }
+
+    /// The macrocell of every state: the regions of the parameterized baselines (Sec. 5.1).
+    pub fn regions(&self) -> Vec<usize> {
+        (0..self.mdp.n_states()).map(|s| macrocell_of(&self.config, s)).collect()
+    }
+
+    /// Indices of the macrocells with non-zero true weight (footnote 8).
+    pub fn nonzero_features(&self) -> Vec<usize> {
+        self.true_weights.iter().enumerate().filter(|(_, w)| **w != 0.0).map(|(i, _)| i).collect()
+    }
+}
+
+/// Draws true weights as in footnote 7 (see the crate documentation).
+pub fn sample_true_weights<R: rand::Rng + ?Sized>(n: usize, nonzero_probability: f64, rng: &mut R) -> Vec<f64> {
+    assert!(n >= 2, "footnote 7 needs at least two macrocells");
+    loop {
+        let mut w: Vec<f64> =
+            (0..n).map(|_| if rng.random_bool(nonzero_probability) { rng.random::<f64>() } else { 0.0 }).collect();
+        if w.iter().filter(|&&x| x > 0.0).count() < 2 {
+            continue;
+        }
+        let l1: f64 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= l1);
+        return w;
+    }
+}
+
+fn macrocell_of(config: &GridworldConfig, state: usize) -> usize {
+    let (row, col) = (state / config.size, state % config.size);
+    (row / config.macrocell) * config.macrocells_per_side() + col / config.macrocell
+}
+
+/// The cell reached by moving in `direction` from `(row, col)`, or the same cell at a wall.
+fn step(size: usize, row: usize, col: usize, direction: usize) -> usize {
+    let (r, c) = match direction {
+        NORTH if row > 0 => (row - 1, col),
+        SOUTH if row + 1 < size => (row + 1, col),
+        WEST if col > 0 => (row, col - 1),
+        EAST if col + 1 < size => (row, col + 1),
+        _ => (row, col),
+    };
+    r * size + c
+}
+
+fn build_mdp(config: &GridworldConfig) -> Result<TabularMdp, MdpError> {
+    let n = config.size;
+    let n_states = n * n;
+    let slip_each = config.slip / 4.0;
+    let transitions = (0..n_states).flat_map(move |s| {
+        let (row, col) = (s / n, s % n);
+        (0..4).flat_map(move |action| {
+            (0..4).map(move |direction| Transition {
+                state: s,
+                action,
+                next_state: step(n, row, col, direction),
+                probability: if direction == action { 1.0 - config.slip + slip_each } else { slip_each },
+            })
+        })
+    });
+    TabularMdp::new(n_states, 4, config.gamma, vec![1.0 / n_states as f64; n_states], transitions)
+}
+
+fn build_features(config: &GridworldConfig) -> Result<Features, MdpError> {
+    let k = config.n_macrocells();
+    let n_states = config.size * config.size;
+    let mut values = vec![0.0; n_states * k];
+    for s in 0..n_states {
+        values[s * k + macrocell_of(config, s)] = 1.0;
+    }
+    Features::state(n_states, k, values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[track_caller]
+    fn check_instance(config: &GridworldConfig, seed: u64) {
+        let world = Gridworld::new(config, seed).unwrap();
+        let mdp = world.mdp();
+        let n = config.size;
+        assert_eq!(mdp.n_states(), n * n);
+        assert_eq!(mdp.n_actions(), 4);
+        for s in 0..mdp.n_states() {
+            for a in 0..4 {
+                let sum: f64 = mdp.block(s).row(a).iter().sum();
+                assert!((sum - 1.0).abs() < 1e-12, "row ({s}, {a}) sums to {sum}");
+            }
+            let phi = world.features().phi(s, 0);
+            assert_eq!(phi.iter().filter(|&&x| x > 0.5).count(), 1);
+            assert!(phi.iter().all(|&x| x.abs() < 1e-15 || (x - 1.0).abs() < 1e-15));
+        }
+        let w = world.true_weights();
+        assert!(w.iter().all(|&x| (0.0..=1.0).contains(&x)));
+        assert!(w.iter().filter(|&&x| x > 0.0).count() >= 2);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn instances_satisfy_the_paper_invariants() {
+        for seed in 0..20 {
+            check_instance(&GridworldConfig { size: 32, macrocell: 8, ..GridworldConfig::default() }, seed);
+        }
+        check_instance(&GridworldConfig { size: 10, macrocell: 4, slip: 0.0, ..GridworldConfig::default() }, 1);
+    }
+
+    #[test]
+    fn moves_follow_the_documented_reading() {
+        let world = Gridworld::with_weights(&GridworldConfig { size: 4, macrocell: 2, ..GridworldConfig::default() }, vec![0.25; 4]).unwrap();
+        let mdp = world.mdp();
+        // Interior cell (1, 1) = state 5: intended move 0.775, each other 0.075.
+        assert!((mdp.probability(5, NORTH, 1) - 0.775).abs() < 1e-12);
+        assert!((mdp.probability(5, NORTH, 6) - 0.075).abs() < 1e-12);
+        assert!((mdp.probability(5, NORTH, 9) - 0.075).abs() < 1e-12);
+        assert!(mdp.probability(5, NORTH, 5).abs() < 1e-15);
+        // Corner (0, 0): north and west bump into walls and stay.
+        assert!((mdp.probability(0, NORTH, 0) - (0.775 + 0.075)).abs() < 1e-12);
+        assert!((mdp.probability(0, EAST, 0) - 0.15).abs() < 1e-12);
+        assert_eq!(world.regions(), vec![0, 0, 1, 1, 0, 0, 1, 1, 2, 2, 3, 3, 2, 2, 3, 3]);
+    }
+
+    #[test]
+    fn weights_follow_footnote_7_over_many_seeds() {
+        // Over many draws, the share of non-zero weights conditioned on >= 2 non-zeros
+        // is above 0.1; the mean non-zero raw weight is 1/2 before normalisation, so
+        // check the observable invariants and determinism.
+        let mut rng = StdRng::seed_from_u64(3);
+        let draws: Vec<Vec<f64>> = (0..2000).map(|_| sample_true_weights(64, 0.1, &mut rng)).collect();
+        assert!(draws.iter().all(|w| w.iter().filter(|&&x| x > 0.0).count() >= 2));
+        assert!(draws.iter().all(|w| (w.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+        let nonzero: usize = draws.iter().map(|w| w.iter().filter(|&&x| x > 0.0).count()).sum();
+        let mean = nonzero as f64 / draws.len() as f64;
+        // E[#nonzero | #nonzero >= 2] for Binomial(64, 0.1) is about 6.5.
+        assert!((6.0..7.0).contains(&mean), "mean non-zero count {mean}");
+        let a = Gridworld::new(&GridworldConfig { size: 16, macrocell: 4, ..GridworldConfig::default() }, 11).unwrap();
+        let b = Gridworld::new(&GridworldConfig { size: 16, macrocell: 4, ..GridworldConfig::default() }, 11).unwrap();
+        assert_eq!(a.true_weights(), b.true_weights());
+    }
+
+    #[test]
+    fn bad_configs_are_named() {
+        let err = Gridworld::new(&GridworldConfig { slip: 1.5, ..GridworldConfig::default() }, 0).unwrap_err();
+        assert_eq!(err.to_string(), "slip = 1.5 is invalid: expected a probability in [0, 1]");
+        assert!(Gridworld::new(&GridworldConfig { size: 4, macrocell: 4, ..GridworldConfig::default() }, 0).is_err());
+        assert!(Gridworld::new(&GridworldConfig { gamma: 1.0, ..GridworldConfig::default() }, 0).is_err());
+    }
+}
