@@ -1,0 +1,166 @@
+//! Every bad input gets a one-line error naming the problem and where, exit code 2,
+//! no panic and no output file (foundation issue, "Bad input").
+
+mod common;
+
+use common::{check_input_error, random_mdp, scratch, write};
+use serde_json::{Value, json};
+
+/// A valid 3-state, 2-action file to break one field at a time.
+fn valid() -> Value {
+    json!({
+        "states": 3, "actions": 2, "discount": 0.9,
+        "initial": [1.0, 0.0, 0.0],
+        "transitions": [
+            [0, 0, 1, 0.7], [0, 0, 0, 0.3], [0, 1, 2, 1.0],
+            [1, 0, 1, 1.0], [1, 1, 0, 1.0],
+            [2, 0, 2, 1.0], [2, 1, 1, 0.5], [2, 1, 2, 0.5]
+        ],
+        "features": [[1, 0], [0, 1], [0, 0]],
+        "reward_weights": [0.5, -0.5]
+    })
+}
+
+#[track_caller]
+fn check_mdp_text(text: &str, needles: &[&str]) {
+    let dir = scratch();
+    let path = write(dir.path(), "bad.json", text);
+    check_input_error(&["solve", "--mdp", &path, "--json"], needles);
+}
+
+#[track_caller]
+fn check_mdp(file: Value, needles: &[&str]) {
+    check_mdp_text(&file.to_string(), needles);
+}
+
+fn with(field: &str, value: Value) -> Value {
+    let mut file = valid();
+    file[field] = value;
+    file
+}
+
+#[test]
+fn the_valid_file_is_valid() {
+    let dir = scratch();
+    let path = write(dir.path(), "ok.json", &valid().to_string());
+    common::run_ok(&["solve", "--mdp", &path, "--json"]);
+}
+
+#[test]
+fn unreadable_files() {
+    check_mdp_text("", &["bad.json", "empty"]);
+    check_mdp_text("{\"states\": 3, \"actions\": 2, \"disc", &["bad.json", "truncated"]);
+    check_mdp_text("{states: 3}", &["bad.json", "invalid json", "line 1"]);
+    check_mdp_text("[1, 2, 3]", &["bad.json"]);
+    check_mdp_text("\u{0}\u{1}\u{2}binary", &["bad.json"]);
+    let truncated = valid().to_string();
+    check_mdp_text(&truncated[..truncated.len() / 2], &["truncated"]);
+    check_input_error(&["solve", "--mdp", "/nonexistent/mdp.json"], &["/nonexistent/mdp.json", "No such file"]);
+    let mut file = valid();
+    file.as_object_mut().unwrap().remove("discount");
+    check_mdp(file, &["missing field `discount`"]);
+    check_mdp(with("transitionz", json!([])), &["unknown field `transitionz`"]);
+}
+
+#[test]
+fn bad_probabilities() {
+    check_mdp_text(&valid().to_string().replace("0.7", "NaN"), &["invalid json"]);
+    let mut file = valid();
+    file["transitions"][0] = json!([0, 0, 1, -0.7]);
+    check_mdp(file, &["transition row 0", "probability -0.7 is not in [0, 1]"]);
+    let mut file = valid();
+    file["transitions"][3] = json!([1, 0, 1, 1.3]);
+    check_mdp(file, &["transition row 3", "probability 1.3"]);
+    let mut file = valid();
+    file["transitions"][6] = json!([2, 1, 1, 0.8]);
+    check_mdp(file, &["transition row (state 2, action 1) sums to 1.3"]);
+    let mut file = valid();
+    file["transitions"].as_array_mut().unwrap().remove(4);
+    check_mdp(file, &["transition row (state 1, action 1) sums to 0"]);
+}
+
+#[test]
+fn bad_indices() {
+    let mut file = valid();
+    file["transitions"][2] = json!([0, 1, 3, 1.0]);
+    check_mdp(file, &["transition row 2", "next state 3 is out of range (there are 3)"]);
+    let mut file = valid();
+    file["transitions"][2] = json!([0, 2, 2, 1.0]);
+    check_mdp(file, &["transition row 2", "action 2 is out of range"]);
+    let mut file = valid();
+    file["transitions"][2] = json!([0, -1, 2, 1.0]);
+    check_mdp(file, &["transition row 2", "action -1 is not a non-negative integer"]);
+    let mut file = valid();
+    file["transitions"][2] = json!([0.5, 1, 2, 1.0]);
+    check_mdp(file, &["transition row 2", "state 0.5 is not a non-negative integer"]);
+    check_mdp(with("states", json!(0)), &["at least one state"]);
+    check_mdp(with("actions", json!(-2)), &["actions"]);
+}
+
+#[test]
+fn bad_discounts() {
+    check_mdp(with("discount", json!(1.0)), &["discount 1 is not in [0, 1)"]);
+    check_mdp(with("discount", json!(1.5)), &["discount 1.5"]);
+    check_mdp(with("discount", json!(-0.1)), &["discount -0.1"]);
+}
+
+#[test]
+fn bad_features_and_weights() {
+    check_mdp(with("features", json!([[1, 0], [0], [0, 0]])), &["features of state 1 have 1 values, expected 2"]);
+    check_mdp(with("features", json!([[1, 0], [0, 1]])), &["features has 2 rows, expected 3"]);
+    check_mdp(with("features", json!([[1, 0], [0, 2], [0, 0]])), &["feature 1 of state 1 is 2"]);
+    check_mdp(with("reward_weights", json!([1, 2, 3])), &["reward_weights has 3 values, expected 2"]);
+    let mut file = valid();
+    file.as_object_mut().unwrap().remove("reward_weights");
+    check_mdp(file.clone(), &["no reward_weights", "--weights"]);
+    let dir = scratch();
+    let mdp = write(dir.path(), "mdp.json", &file.to_string());
+    for (text, needle) in [("[1]", "weights has 1 values, expected 2"), ("", "empty"), ("{\"w\": 1}", "expected a json array")] {
+        let w = write(dir.path(), "w.json", text);
+        check_input_error(&["solve", "--mdp", &mdp, "--weights", &w], &["w.json", needle]);
+    }
+}
+
+#[test]
+fn bad_initial_distributions() {
+    check_mdp(with("initial", json!([0.5, 0.4, 0.0])), &["initial distribution sums to 0.9, expected 1"]);
+    check_mdp(with("initial", json!([1.5, -0.5, 0.0])), &["initial distribution entry 1 is -0.5"]);
+    check_mdp(with("initial", json!([1.0, 0.0])), &["initial distribution has 2 entries, expected 3"]);
+}
+
+#[test]
+fn bad_npz_files() {
+    let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures");
+    let check = |name: &str, needles: &[&str]| {
+        check_input_error(&["solve", "--mdp", &format!("{fixtures}/{name}"), "--json"], needles);
+    };
+    check("bad_nan.npz", &["P[0, 1, 2] = NaN is not a probability"]);
+    check("bad_negative.npz", &["P[1, 0, 0] = -0.2 is not a probability"]);
+    check("bad_rowsum.npz", &["transition row (state 2, action 0) sums to 0.9"]);
+    check("bad_shape.npz", &["array P has shape [2, 3, 4]"]);
+    check("bad_missing.npz", &["no array \"phi\""]);
+    let dir = scratch();
+    let bytes = std::fs::read(format!("{fixtures}/small.npz")).unwrap();
+    let truncated = dir.path().join("truncated.npz");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    check_input_error(&["solve", "--mdp", truncated.to_str().unwrap()], &["truncated.npz"]);
+}
+
+#[test]
+fn bad_gridworld_flags_write_nothing_and_keep_what_was_there() {
+    let dir = scratch();
+    let out = dir.path().join("grid.json");
+    let out = out.to_str().unwrap();
+    std::fs::write(out, "precious").unwrap();
+    check_input_error(&["gridworld", "--slip", "1.5", "--out", out], &["slip = 1.5 is invalid"]);
+    check_input_error(&["gridworld", "--size", "0", "--out", out], &["size"]);
+    check_input_error(&["gridworld", "--size", "8", "--macrocell", "8", "--out", out], &["macrocell"]);
+    check_input_error(&["gridworld", "--discount", "1", "--out", out], &["gamma = 1"]);
+    check_input_error(&["gridworld", "--size", "abc"], &["invalid value 'abc'"]);
+    assert_eq!(std::fs::read_to_string(out).unwrap(), "precious");
+    let missing_dir = dir.path().join("no/such/dir/grid.json");
+    check_input_error(&["gridworld", "--size", "8", "--macrocell", "4", "--out", missing_dir.to_str().unwrap()], &["grid.json"]);
+    let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    assert_eq!(names, ["grid.json"], "no temporary or partial file is left");
+    let _ = random_mdp;
+}

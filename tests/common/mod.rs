@@ -1,0 +1,172 @@
+//! Shared helpers of the command-line tests: run the real binary on real files, and
+//! independent oracles to compare its answers with.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use serde_json::{Value, json};
+
+/// Runs `apprentice` with `args` and returns its output.
+pub fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_apprentice")).args(args).output().expect("the binary runs")
+}
+
+/// Runs `apprentice`, expecting success, and returns stdout.
+#[track_caller]
+pub fn run_ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(out.status.success(), "apprentice {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).expect("utf-8 stdout")
+}
+
+/// Runs `apprentice`, expecting a clean input error: exit code 2, one line on stderr
+/// that contains every `needle`, nothing on stdout, and no panic.
+#[track_caller]
+pub fn check_input_error(args: &[&str], needles: &[&str]) {
+    let out = run(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "apprentice {args:?}: expected exit 2, stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "apprentice {args:?} panicked: {stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "expected a one-line error, got: {stderr}");
+    for needle in needles {
+        assert!(stderr.contains(needle), "stderr {stderr:?} does not mention {needle:?}");
+    }
+    assert!(out.stdout.is_empty(), "stdout not empty: {}", String::from_utf8_lossy(&out.stdout));
+}
+
+/// A scratch directory removed at the end of the test.
+pub fn scratch() -> tempfile::TempDir {
+    tempfile::tempdir().expect("a temporary directory")
+}
+
+/// Writes `text` to `dir/name` and returns the path as a string.
+pub fn write(dir: &Path, name: &str, text: &str) -> String {
+    let path: PathBuf = dir.join(name);
+    std::fs::write(&path, text).expect("write test file");
+    path.to_str().expect("utf-8 path").to_owned()
+}
+
+/// A random MDP file (JSON value) with `n` states, `m` actions and `k` features: each
+/// `(s, a)` row has 1 to 4 successors with random probabilities; features uniform in
+/// `[0, 1]`; weights uniform in `[-1, 1]`.
+pub fn random_mdp(seed: u64, n: usize, m: usize, k: usize, gamma: f64) -> Value {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut transitions = Vec::new();
+    for s in 0..n {
+        for a in 0..m {
+            let count = rng.random_range(1..=4.min(n));
+            let raw: Vec<f64> = (0..count).map(|_| rng.random::<f64>() + 0.05).collect();
+            let total: f64 = raw.iter().sum();
+            for p in raw {
+                transitions.push(json!([s, a, rng.random_range(0..n), p / total]));
+            }
+        }
+    }
+    let mut initial: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
+    let total: f64 = initial.iter().sum();
+    initial.iter_mut().for_each(|x| *x /= total);
+    let features: Vec<Vec<f64>> = (0..n).map(|_| (0..k).map(|_| rng.random::<f64>()).collect()).collect();
+    let weights: Vec<f64> = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+    json!({
+        "states": n, "actions": m, "discount": gamma, "initial": initial,
+        "transitions": transitions, "features": features, "reward_weights": weights,
+    })
+}
+
+/// The MDP of a JSON file, as dense arrays: `p[s][a][s']`, `r[s]`, `gamma`, `initial`.
+pub struct DenseMdp {
+    pub p: Vec<Vec<Vec<f64>>>,
+    pub r: Vec<f64>,
+    pub gamma: f64,
+    pub initial: Vec<f64>,
+}
+
+/// Reads a JSON MDP file by hand (not through the crate under test).
+pub fn dense(file: &Value, weights: &[f64]) -> DenseMdp {
+    let n = file["states"].as_u64().unwrap() as usize;
+    let m = file["actions"].as_u64().unwrap() as usize;
+    let mut p = vec![vec![vec![0.0; n]; m]; n];
+    for row in file["transitions"].as_array().unwrap() {
+        let row = row.as_array().unwrap();
+        let (s, a, next) = (row[0].as_u64().unwrap() as usize, row[1].as_u64().unwrap() as usize, row[2].as_u64().unwrap() as usize);
+        p[s][a][next] += row[3].as_f64().unwrap();
+    }
+    let r = file["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| row.as_array().unwrap().iter().zip(weights).map(|(f, w)| f.as_f64().unwrap() * w).sum())
+        .collect();
+    let initial = file["initial"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    DenseMdp { p, r, gamma: file["discount"].as_f64().unwrap(), initial }
+}
+
+/// `V*` by the linear program of Bellman's equations (Manne, 1960), solved with
+/// Clarabel: minimise `sum_s V(s)` subject to `V(s) >= r(s) + gamma sum_s' P(s'|s,a) V(s')`
+/// for every `(s, a)`. Its unique solution is `V*`.
+pub fn lp_optimal_values(mdp: &DenseMdp) -> Vec<f64> {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+    let n = mdp.r.len();
+    let m = mdp.p[0].len();
+    // Rows (s, a): -(V(s) - gamma P_sa V) + slack = -r(s), slack >= 0.
+    let mut triplets: Vec<(usize, usize, f64)> = Vec::new();
+    let mut b = Vec::new();
+    for s in 0..n {
+        for a in 0..m {
+            let row = s * m + a;
+            for (next, &pr) in mdp.p[s][a].iter().enumerate() {
+                let coeff = f64::from(u8::from(next == s)) - mdp.gamma * pr;
+                if coeff != 0.0 {
+                    triplets.push((row, next, -coeff));
+                }
+            }
+            b.push(-mdp.r[s]);
+        }
+    }
+    // Column-compressed A.
+    let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for (row, col, v) in triplets {
+        cols[col].push((row, v));
+    }
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+    for col in &mut cols {
+        col.sort_by_key(|e| e.0);
+        for &(row, v) in col.iter() {
+            rowval.push(row);
+            nzval.push(v);
+        }
+        colptr.push(rowval.len());
+    }
+    let a = CscMatrix::new(n * m, n, colptr, rowval, nzval);
+    let p = CscMatrix::zeros((n, n));
+    let q = vec![1.0; n];
+    let settings = DefaultSettings {
+        verbose: false,
+        tol_gap_abs: 1e-12,
+        tol_gap_rel: 1e-12,
+        tol_feas: 1e-12,
+        max_iter: 500,
+        ..DefaultSettings::default()
+    };
+    let cones = [NonnegativeConeT(n * m)];
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).expect("lp set up");
+    solver.solve();
+    assert!(
+        matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved),
+        "lp status {:?}",
+        solver.solution.status
+    );
+    solver.solution.x.clone()
+}
+
+/// `max_i |x_i - y_i| / max(1, max_i |y_i|)`.
+pub fn relative_error(x: &[f64], y: &[f64]) -> f64 {
+    assert_eq!(x.len(), y.len());
+    let scale = y.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+    x.iter().zip(y).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale
+}
