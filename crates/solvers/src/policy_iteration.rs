@@ -1,0 +1,164 @@
+//! Policy iteration with exact evaluation by sparse LU.
+
+use mdp_core::{Evaluator, Policy, Reward, TabularMdp, policy_reward};
+
+use crate::backup::{RewardTerms, WARM_START, backup_state, check_inputs, q_value, with_terms};
+use crate::value_iteration::zero_plan;
+use crate::{Plan, Planner, Result, SolverError};
+
+/// Relative threshold below which an improvement is a tie: an action replaces the
+/// current one only if its `Q` is larger by more than `SWITCH_THRESHOLD * max|R| / (1 - gamma)`.
+///
+/// The exact evaluation is accurate to about `1e-16 * cond(I - gamma P_pi)`, with
+/// `cond <= (1 + gamma) / (1 - gamma)` in the sup norm, far below this threshold for any
+/// `gamma` up to `0.9999`.
+pub const SWITCH_THRESHOLD: f64 = 1e-12;
+
+/// Howard's policy iteration: exact evaluation of the current deterministic policy by
+/// one sparse LU of `I - gamma P_pi` ([`mdp_core::Evaluator`], symbolic factorisation
+/// shared by all policies), then greedy improvement, until no state improves.
+///
+/// Use it when exact values are needed: the returned values are `V^pi` to rounding, and
+/// `pi` is optimal up to [`SWITCH_THRESHOLD`] (see the crate documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyIteration {
+    /// Limit on the number of policy evaluations; at least 1.
+    pub max_iterations: usize,
+}
+
+impl Default for PolicyIteration {
+    fn default() -> Self {
+        Self { max_iterations: 1_000 }
+    }
+}
+
+impl PolicyIteration {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        if self.max_iterations == 0 {
+            return Err(SolverError::Config { name: "max_iterations", value: 0.0, why: "expected at least 1" });
+        }
+        Ok(())
+    }
+
+    fn solve<R: RewardTerms>(
+        &self,
+        mdp: &TabularMdp,
+        reward: &Reward,
+        terms: R,
+        scale: f64,
+        warm: Option<&[f64]>,
+    ) -> Result<Plan> {
+        let (n, n_actions, gamma) = (mdp.n_states(), mdp.n_actions(), mdp.gamma());
+        let threshold = SWITCH_THRESHOLD * scale / (1.0 - gamma);
+        let evaluator = Evaluator::new(mdp)?;
+        let zeros;
+        let start = match warm {
+            Some(values) => values,
+            None => {
+                zeros = vec![0.0; n];
+                &zeros
+            }
+        };
+        let mut actions: Vec<usize> = (0..n).map(|s| backup_state(mdp.block(s), start, terms, s, gamma).1).collect();
+        let mut bound = f64::INFINITY;
+        for iterations in 1..=self.max_iterations {
+            let policy = Policy::deterministic(actions.clone(), n_actions)?;
+            let values = evaluator.factorize(&policy)?.values_for(&policy_reward(reward, &policy));
+            let mut residual: f64 = 0.0;
+            let mut improved = false;
+            for (s, action) in actions.iter_mut().enumerate() {
+                let block = mdp.block(s);
+                let (best, best_action) = backup_state(block, &values, terms, s, gamma);
+                residual = residual.max((best - values[s]).abs());
+                if best > q_value(block, &values, terms, s, *action, gamma) + threshold {
+                    *action = best_action;
+                    improved = true;
+                }
+            }
+            bound = residual / (1.0 - gamma);
+            if !improved {
+                return Ok(Plan { values, policy, suboptimality: bound, iterations });
+            }
+        }
+        Err(SolverError::NotConverged {
+            planner: self.name(),
+            iterations: self.max_iterations,
+            bound,
+            tolerance: threshold / (1.0 - gamma),
+        })
+    }
+}
+
+impl Planner for PolicyIteration {
+    fn name(&self) -> &'static str {
+        "policy iteration"
+    }
+
+    fn plan(&self, mdp: &TabularMdp, reward: &Reward, warm_start: Option<&[f64]>) -> Result<Plan> {
+        self.validate()?;
+        let scale = check_inputs(mdp, reward, warm_start, WARM_START)?;
+        if scale == 0.0 {
+            return zero_plan(mdp);
+        }
+        with_terms!(reward, |terms| self.solve(mdp, reward, terms, scale, warm_start))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use mdp_core::{MdpError, Transition};
+
+    use super::*;
+
+    /// Two states, `gamma = 0.5`: action 0 stays, action 1 switches. State 0 pays 1 for
+    /// staying; state 1 pays 3 for switching. Greedy w.r.t. zero values is (stay, switch),
+    /// worth `V(0) = 2`, `V(1) = 3 + V(0) / 2 = 4`; switching in 0 is worth `0 + 4 / 2 = 2`,
+    /// a tie that must not flip the policy.
+    fn tie() -> (TabularMdp, Reward) {
+        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+        let mdp = TabularMdp::new(2, 2, 0.5, vec![0.5, 0.5], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
+        (mdp, Reward::StateAction { n_actions: 2, values: vec![1.0, 0.0, 0.0, 3.0] })
+    }
+
+    #[test]
+    fn ties_do_not_flip_the_policy() {
+        let (mdp, reward) = tie();
+        let plan = PolicyIteration::default().plan(&mdp, &reward, None).unwrap();
+        assert_eq!(plan.iterations, 1);
+        assert_eq!(plan.policy.as_deterministic(), Some(&[0, 1][..]));
+        assert!((plan.values[0] - 2.0).abs() < 1e-14 && (plan.values[1] - 4.0).abs() < 1e-14);
+        assert!(plan.suboptimality < 1e-13);
+    }
+
+    #[test]
+    fn one_evaluation_is_not_enough_from_a_bad_start() {
+        let (mdp, reward) = tie();
+        // Values that make (switch, stay) greedy: worth V(0) = V(1) / 2, V(1) = 0.
+        let pi = PolicyIteration { max_iterations: 1 };
+        match pi.plan(&mdp, &reward, Some(&[0.0, 10.0])) {
+            Err(SolverError::NotConverged { planner: "policy iteration", iterations: 1, bound, .. }) => {
+                // V^mu = 0 and T 0 = (1, 3): residual 3, bound 3 / (1 - 1/2).
+                assert!((bound - 6.0).abs() < 1e-12, "{bound}");
+            }
+            other => panic!("expected NotConverged, got {other:?}"),
+        }
+        let plan = PolicyIteration::default().plan(&mdp, &reward, Some(&[0.0, 10.0])).unwrap();
+        assert_eq!(plan.policy.as_deterministic(), Some(&[0, 1][..]));
+    }
+
+    #[test]
+    fn inputs_are_checked() {
+        let (mdp, reward) = tie();
+        assert!(matches!(PolicyIteration { max_iterations: 0 }.validate(), Err(SolverError::Config { .. })));
+        let err = PolicyIteration::default().plan(&mdp, &reward, Some(&[1.0, 2.0, 3.0])).unwrap_err();
+        assert_eq!(
+            err,
+            SolverError::Mdp(MdpError::Mismatch { what: "warm start values against mdp states", got: 3, expected: 2 })
+        );
+        let zero = Reward::State(vec![0.0, 0.0]);
+        let plan = PolicyIteration::default().plan(&mdp, &zero, Some(&[1.0, 2.0])).unwrap();
+        assert_eq!(plan.iterations, 0);
+        assert!(plan.values.iter().all(|v| v.abs() < f64::MIN_POSITIVE));
+    }
+}

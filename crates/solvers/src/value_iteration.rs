@@ -1,0 +1,350 @@
+//! Gauss-Seidel value iteration with a certified stopping rule.
+
+use mdp_core::{Policy, Reward, TabularMdp};
+
+use crate::backup::{WARM_START, check_inputs, jacobi, with_terms};
+use crate::kernel::{Kernel, SuccessorMajor, with_kernel};
+use crate::{Plan, Planner, Result, SolverError};
+
+/// Value iteration by in-place (Gauss-Seidel) sweeps in alternating directions, stopped
+/// by a certificate computed from a Jacobi Bellman residual.
+///
+/// Stops once both the greedy policy's suboptimality and the values' error are certified
+/// to be at most `tolerance * max|R| / (1 - gamma)`, i.e. `tolerance` relative to the
+/// largest possible `|V|`; see the crate documentation for the rule and its proof.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValueIteration {
+    /// Accuracy relative to `max|R| / (1 - gamma)`; finite and positive.
+    pub tolerance: f64,
+    /// Limit on the number of sweeps (Gauss-Seidel sweeps and residual checks); at least 1.
+    pub max_iterations: usize,
+}
+
+impl Default for ValueIteration {
+    fn default() -> Self {
+        Self { tolerance: 1e-6, max_iterations: 1_000_000 }
+    }
+}
+
+impl ValueIteration {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(SolverError::Config {
+                name: "tolerance",
+                value: self.tolerance,
+                why: "expected a finite positive number",
+            });
+        }
+        if self.max_iterations == 0 {
+            return Err(SolverError::Config { name: "max_iterations", value: 0.0, why: "expected at least 1" });
+        }
+        Ok(())
+    }
+
+    fn solve<K: Kernel>(&self, mdp: &TabularMdp, kernel: &K, scale: f64, warm: Option<&[f64]>) -> Result<Plan> {
+        let (n, gamma) = (mdp.n_states(), mdp.gamma());
+        let target = self.tolerance * scale / (1.0 - gamma);
+        // The stopping rule is `weight * span(T V - V) <= target`, with the larger of the
+        // weights of the two bounds: `gamma / (1 - gamma)` for the policy and
+        // `1 / (2 (1 - gamma))` for the shifted values.
+        let weight = gamma.max(0.5) / (1.0 - gamma);
+        let mut values = warm.map_or_else(|| vec![0.0; n], <[f64]>::to_vec);
+        let mut next = vec![0.0; n];
+        let mut actions = vec![0; n];
+        let mut iterations = 0;
+        // A warm start may already be converged: check it before sweeping.
+        let mut check = warm.is_some();
+        let mut forward = true;
+        loop {
+            // The last allowed sweep is always a check, so that a failure reports a bound.
+            if check || iterations + 1 == self.max_iterations {
+                let (lo, hi) = jacobi(kernel, &values, &mut next, &mut actions);
+                iterations += 1;
+                let span = hi - lo;
+                if weight * span <= target {
+                    // MacQueen: V + lo / (1 - gamma) <= V* <= V + hi / (1 - gamma).
+                    let shift = 0.5 * (lo + hi) / (1.0 - gamma);
+                    values.iter_mut().for_each(|v| *v += shift);
+                    let policy = Policy::deterministic(actions, mdp.n_actions())?;
+                    let suboptimality = gamma * span / (1.0 - gamma);
+                    return Ok(Plan { values, policy, suboptimality, iterations });
+                }
+                if iterations >= self.max_iterations {
+                    let bound = weight * span;
+                    return Err(SolverError::NotConverged {
+                        planner: self.name(),
+                        iterations,
+                        bound,
+                        tolerance: target,
+                    });
+                }
+                // Keep the Jacobi step, moved down to its MacQueen lower bound
+                // `T V + gamma lo / (1 - gamma) <= V*`. That vector `W` is a sub-solution,
+                // `T W >= W` (since `T T V - T V >= gamma P_pi (T V - V) >= gamma lo`), so the
+                // sweeps from it increase monotonically to `V*`. From below, Gauss-Seidel
+                // sweeps converge much faster here than from a warm start that overshoots
+                // somewhere (3x fewer sweeps on the gridworld for a changed reward).
+                let shift = gamma * lo / (1.0 - gamma);
+                next.iter_mut().for_each(|v| *v += shift);
+                std::mem::swap(&mut values, &mut next);
+                check = false;
+                continue;
+            }
+            let (lo, hi) = sweep(kernel, &mut values, forward);
+            forward = !forward;
+            iterations += 1;
+            // The sweep's own change is not a certificate (it is not `T V - V` for one
+            // `V`) but predicts it: check when it would pass.
+            check = weight * (hi - lo) <= target;
+        }
+    }
+}
+
+/// Chains of updates interleaved by [`sweep`].
+const LANES: usize = 2;
+
+/// One in-place Gauss-Seidel sweep; returns the smallest and largest change.
+///
+/// Forward, the states go in the order `i, i + h` for `i = 0..h`, `h = n / 2`, then
+/// `2h..n`; backward in the exact reverse. Any order makes a Gauss-Seidel sweep; this
+/// one interleaves two chains of updates that rarely depend on each other, so that the
+/// processor overlaps them. In the plain order each update waits for the one before,
+/// often a neighbour's: measured 1.6x slower on the gridworld (10.9 against 6.5 ns per
+/// state at 128 x 128), for the same number of sweeps within 1%.
+fn sweep<K: Kernel>(kernel: &K, values: &mut [f64], forward: bool) -> (f64, f64) {
+    let n = kernel.n_states();
+    let h = n / LANES;
+    let mut range = Range::default();
+    if forward {
+        for i in 0..h {
+            for lane in 0..LANES {
+                update(kernel, values, i + lane * h, &mut range);
+            }
+        }
+        for s in LANES * h..n {
+            update(kernel, values, s, &mut range);
+        }
+    } else {
+        for s in (LANES * h..n).rev() {
+            update(kernel, values, s, &mut range);
+        }
+        for i in (0..h).rev() {
+            for lane in (0..LANES).rev() {
+                update(kernel, values, i + lane * h, &mut range);
+            }
+        }
+    }
+    (range.lo, range.hi)
+}
+
+/// `V(s) <- (T V)(s)`, recording the change.
+#[inline(always)]
+fn update<K: Kernel>(kernel: &K, values: &mut [f64], state: usize, range: &mut Range) {
+    let v = kernel.value(state, values);
+    range.add(v - values[state]);
+    values[state] = v;
+}
+
+/// A running minimum and maximum.
+struct Range {
+    lo: f64,
+    hi: f64,
+}
+
+impl Default for Range {
+    fn default() -> Self {
+        Self { lo: f64::INFINITY, hi: f64::NEG_INFINITY }
+    }
+}
+
+impl Range {
+    #[inline(always)]
+    fn add(&mut self, x: f64) {
+        self.lo = if x < self.lo { x } else { self.lo };
+        self.hi = if x > self.hi { x } else { self.hi };
+    }
+}
+
+/// The plan for a zero reward: every policy is optimal and `V* = 0`.
+pub(crate) fn zero_plan(mdp: &TabularMdp) -> Result<Plan> {
+    Ok(Plan {
+        values: vec![0.0; mdp.n_states()],
+        policy: Policy::deterministic(vec![0; mdp.n_states()], mdp.n_actions())?,
+        suboptimality: 0.0,
+        iterations: 0,
+    })
+}
+
+impl Planner for ValueIteration {
+    fn name(&self) -> &'static str {
+        "value iteration"
+    }
+
+    fn plan(&self, mdp: &TabularMdp, reward: &Reward, warm_start: Option<&[f64]>) -> Result<Plan> {
+        self.validate()?;
+        let scale = check_inputs(mdp, reward, warm_start, WARM_START)?;
+        if scale == 0.0 {
+            return zero_plan(mdp);
+        }
+        let model = SuccessorMajor::new(mdp);
+        with_terms!(reward, |terms| with_kernel!(mdp, model, terms, |kernel| self
+            .solve(mdp, &kernel, scale, warm_start)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use mdp_core::{MdpError, Transition};
+
+    use super::*;
+
+    /// Three states in a line, `gamma = 0.9`: action 0 moves left, action 1 right (walls
+    /// keep the agent in place); only the right end pays.
+    fn line() -> (TabularMdp, Reward) {
+        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+        let mdp = TabularMdp::new(
+            3,
+            2,
+            0.9,
+            vec![1.0, 0.0, 0.0],
+            [t(0, 0, 0), t(0, 1, 1), t(1, 0, 0), t(1, 1, 2), t(2, 0, 1), t(2, 1, 2)],
+        )
+        .unwrap();
+        (mdp, Reward::State(vec![0.0, 0.0, 1.0]))
+    }
+
+    #[test]
+    fn parameters_are_validated() {
+        for tolerance in [0.0, -1e-6, f64::NAN, f64::INFINITY] {
+            let vi = ValueIteration { tolerance, ..ValueIteration::default() };
+            assert!(matches!(vi.validate(), Err(SolverError::Config { name: "tolerance", .. })), "{tolerance}");
+        }
+        let vi = ValueIteration { max_iterations: 0, ..ValueIteration::default() };
+        assert!(matches!(vi.validate(), Err(SolverError::Config { name: "max_iterations", .. })));
+        let (mdp, reward) = line();
+        assert!(matches!(vi.plan(&mdp, &reward, None), Err(SolverError::Config { .. })));
+        assert!(ValueIteration::default().validate().is_ok());
+    }
+
+    #[test]
+    fn one_sweep_is_not_enough() {
+        let (mdp, reward) = line();
+        let vi = ValueIteration { max_iterations: 1, ..ValueIteration::default() };
+        match vi.plan(&mdp, &reward, None) {
+            Err(SolverError::NotConverged { planner: "value iteration", iterations: 1, bound, tolerance }) => {
+                assert!(bound > tolerance, "bound {bound}, tolerance {tolerance}");
+                assert!((tolerance - 1e-6 * 1.0 / (1.0 - 0.9)).abs() < 1e-18);
+            }
+            other => panic!("expected NotConverged, got {other:?}"),
+        }
+        let err = vi.plan(&mdp, &reward, None).unwrap_err();
+        assert!(err.to_string().starts_with("value iteration did not converge in 1 iterations"), "{err}");
+    }
+
+    #[test]
+    fn warm_starts_are_checked() {
+        let (mdp, reward) = line();
+        let vi = ValueIteration::default();
+        let err = vi.plan(&mdp, &reward, Some(&[0.0, 0.0])).unwrap_err();
+        assert_eq!(
+            err,
+            SolverError::Mdp(MdpError::Mismatch { what: "warm start values against mdp states", got: 2, expected: 3 })
+        );
+        let err = vi.plan(&mdp, &reward, Some(&[0.0, f64::NAN, 0.0])).unwrap_err();
+        assert!(matches!(err, SolverError::NonFinite { what: "warm start", index: 1, .. }), "{err:?}");
+        assert_eq!(err.to_string(), "warm start entry 1 is NaN, expected a finite number");
+    }
+
+    #[test]
+    fn rewards_are_checked() {
+        let (mdp, _) = line();
+        let vi = ValueIteration::default();
+        let short = Reward::State(vec![1.0, 0.0]);
+        assert!(matches!(vi.plan(&mdp, &short, None), Err(SolverError::Mdp(MdpError::Mismatch { got: 2, .. }))));
+        let wrong_actions = Reward::StateAction { n_actions: 3, values: vec![0.0; 9] };
+        assert!(matches!(
+            vi.plan(&mdp, &wrong_actions, None),
+            Err(SolverError::Mdp(MdpError::Mismatch { got: 3, expected: 2, .. }))
+        ));
+        let ragged = Reward::StateAction { n_actions: 2, values: vec![0.0; 7] };
+        assert!(matches!(vi.plan(&mdp, &ragged, None), Err(SolverError::Mdp(MdpError::Mismatch { .. }))));
+        // `max_abs` alone would read a NaN as zero.
+        let nan = Reward::State(vec![f64::NAN, 0.0, 0.0]);
+        assert!(matches!(vi.plan(&mdp, &nan, None), Err(SolverError::NonFinite { what: "reward", index: 0, .. })));
+        let huge = Reward::State(vec![f64::MAX, 0.0, 0.0]);
+        assert!(matches!(vi.plan(&mdp, &huge, None), Err(SolverError::Config { name: "max |reward|", .. })));
+    }
+
+    #[test]
+    fn a_zero_reward_returns_at_once() {
+        let (mdp, _) = line();
+        let zero = Reward::StateAction { n_actions: 2, values: vec![0.0; 6] };
+        for warm in [None, Some(&[5.0, -1.0, 2.0][..])] {
+            let plan = ValueIteration::default().plan(&mdp, &zero, warm).unwrap();
+            assert_eq!(plan.iterations, 0);
+            assert!(plan.suboptimality.abs() < f64::MIN_POSITIVE);
+            assert!(plan.values.iter().all(|v| v.abs() < f64::MIN_POSITIVE));
+            assert_eq!(plan.policy.as_deterministic(), Some(&[0, 0, 0][..]));
+        }
+    }
+
+    #[test]
+    fn the_bounds_can_be_tight() {
+        // Two states, gamma = 1/2: action 0 stays, action 1 switches; R = (0, 1), so
+        // V* = (1, 2). From V = 0: T V = (0, 1), span 1, so the policy bound is
+        // gamma span / (1 - gamma) = 1 and the value bound span / (2 (1 - gamma)) = 1; the
+        // target with tolerance 1/2 is 1/2 * 1 / (1 - gamma) = 1 and the first check passes.
+        // Greedy w.r.t. 0 ties in state 0 and keeps action 0: the policy (stay, stay) is
+        // worth (0, 2), a loss of exactly 1; the values V + 1 = (1, 1) are off by exactly 1.
+        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+        let mdp = TabularMdp::new(2, 2, 0.5, vec![1.0, 0.0], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
+        let reward = Reward::State(vec![0.0, 1.0]);
+        let vi = ValueIteration { tolerance: 0.5, ..ValueIteration::default() };
+        let plan = vi.plan(&mdp, &reward, Some(&[0.0, 0.0])).unwrap();
+        assert_eq!(plan.iterations, 1);
+        assert_eq!(plan.policy.as_deterministic(), Some(&[0, 0][..]));
+        let v_pi = mdp_core::policy_values(&mdp, &reward, &plan.policy).unwrap();
+        assert!((v_pi[0] - 0.0).abs() < 1e-15 && (v_pi[1] - 2.0).abs() < 1e-15, "{v_pi:?}");
+        assert!((plan.suboptimality - 1.0).abs() < 1e-15, "{}", plan.suboptimality);
+        assert!((plan.values[0] - 1.0).abs() < 1e-15 && (plan.values[1] - 1.0).abs() < 1e-15, "{:?}", plan.values);
+    }
+
+    #[test]
+    fn a_near_miss_warm_start_is_not_accepted() {
+        // Warm start V* + a perturbation that misses the stopping rule by a factor 2: the
+        // first check must fail, and the answer still meet the target.
+        let (mdp, reward) = line();
+        let v_star = [8.1, 9.0, 10.0];
+        let tolerance = 1e-6;
+        let target = tolerance * 1.0 / (1.0 - 0.9);
+        // V = V* + (0, 0, d): (T V - V) = (0, 0.9 d, -0.1 d) (state 2 stays), span d; the
+        // rule is max(gamma, 1/2) span / (1 - gamma) = 9 d <= target.
+        let d = 2.0 * target / 9.0;
+        let warm = [v_star[0], v_star[1], v_star[2] + d];
+        let plan = ValueIteration { tolerance, ..ValueIteration::default() }.plan(&mdp, &reward, Some(&warm)).unwrap();
+        assert!(plan.iterations > 1);
+        assert!(plan.suboptimality <= target);
+        for (v, exact) in plan.values.iter().zip(v_star) {
+            assert!((v - exact).abs() <= target, "{v} against {exact}");
+        }
+    }
+
+    #[test]
+    fn the_line_is_solved_in_closed_form() {
+        // Go right everywhere: V*(2) = 1 / (1 - gamma) = 10, V*(1) = 9, V*(0) = 8.1.
+        let (mdp, reward) = line();
+        let plan = ValueIteration { tolerance: 1e-10, ..ValueIteration::default() }.plan(&mdp, &reward, None).unwrap();
+        assert_eq!(plan.policy.as_deterministic(), Some(&[1, 1, 1][..]));
+        let tolerance = 1e-10 * 10.0;
+        for (v, exact) in plan.values.iter().zip([8.1, 9.0, 10.0]) {
+            assert!((v - exact).abs() <= tolerance, "{v} against {exact}");
+        }
+        assert!(plan.suboptimality <= tolerance);
+        // Warm-started from its own answer, the first check passes.
+        let again = ValueIteration { tolerance: 1e-10, ..ValueIteration::default() }
+            .plan(&mdp, &reward, Some(&plan.values))
+            .unwrap();
+        assert_eq!(again.iterations, 1);
+    }
+}
