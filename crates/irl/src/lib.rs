@@ -1,1 +1,106 @@
-//! Placeholder: being written.
+//! Apprenticeship learning via inverse reinforcement learning (Abbeel & Ng, ICML
+//! 2004): find a policy whose feature expectations `mu(pi) = E[sum_t gamma^t phi(s_t)]`
+//! (Eq. 4) are within `epsilon` of the expert's `mu_E`, so that by Eq. 6-9 it does as
+//! well as the expert, up to `epsilon`, on the unknown reward `R* = w* . phi` for any
+//! `||w*||_2 <= 1`.
+//!
+//! # The algorithm (Sec. 3)
+//! 1. Pick a random policy `pi^(0)` and compute `mu^(0)`.
+//! 2. Compute `t^(i)` and `w^(i)`:
+//!    - **max-margin** ([`Method::MaxMargin`], Eq. 10-12):
+//!      `t^(i) = max_{||w||_2 <= 1} min_{j < i} w . (mu_E - mu^(j))`, a second-order
+//!      cone program; by duality `t^(i)` is the distance from `mu_E` to the convex
+//!      hull of `mu^(0..i)`;
+//!    - **projection** ([`Method::Projection`], Sec. 3.1): `mu_bar^(i-1)` is the
+//!      orthogonal projection of `mu_E` onto the line through `mu_bar^(i-2)` and
+//!      `mu^(i-1)`, `w^(i) = mu_E - mu_bar^(i-1)`, `t^(i) = ||w^(i)||_2`.
+//! 3. Stop if `t^(i) <= epsilon`.
+//! 4. Plan the optimal policy `pi^(i)` for the reward `R = w^(i) . phi` (any
+//!    [`solvers::Planner`]) and compute `mu^(i)`; go to 2.
+//!
+//! Both versions terminate within `O(k / ((1 - gamma)^2 epsilon^2) log(k / ((1 - gamma)
+//! epsilon)))` iterations (Theorem 1; per iteration the distance shrinks by the
+//! factor of Lemma 3, Eq. 16-17).
+//!
+//! The output (end of Sec. 3) is the mixture of the `pi^(i)` whose feature
+//! expectations are the point of their convex hull closest to `mu_E`
+//! ([`closest_point`], a QP), supported on at most `k + 1` policies by Caratheodory's
+//! theorem ([`caratheodory`], footnote 6): [`Outcome::mixture`]. Alternatively
+//! [`best_policy`] picks the single returned policy that is best for a given reward,
+//! the "examine the policies" step; by Eq. 13 it is also within `epsilon`.
+//!
+//! [`mu_expert_exact`] and [`mu_expert_empirical`] (Eq. 5) give `mu_E`; [`mimic`],
+//! [`parameterized_stochastic`] and [`parameterized_majority`] are the baselines of
+//! Fig. 4 (Sec. 5.1).
+//!
+//! # Key design decision
+//! [`Outcome::iterations`] is aligned with the policies: entry `i` holds `pi^(i)`,
+//! `mu^(i)`, the `w^(i)` it was planned for (zeros for the random `pi^(0)`), and the
+//! distance the method holds once `pi^(i)` is included, the paper's `t^(i+1)`. So
+//! `iterations[i].t` is the `i`-th point of the paper's Fig. 3 curve, and a run that
+//! converges after `n` planner calls has `n + 1` entries.
+//!
+//! # Numerics
+//! *Scaling.* Feature expectations reach `1 / (1 - gamma)` (100 for `gamma = 0.99`).
+//! Both conic problems are solved by Clarabel on translated and scaled data,
+//! `d_j = (mu_j - mu_E) / c` with `c = max_j ||mu_j - mu_E||_inf`, so that every entry
+//! is in `[-1, 1]`, and the answers are scaled back; Clarabel's tolerances (1e-8) then
+//! hold relative to the problem's size. The closest-point QP is solved in its
+//! second-order-cone form (minimise `r >= ||M lambda - mu_E||_2`), because with the
+//! squared norm as objective an absolute gap of 1e-8 would pin the distance only to
+//! 1e-4 near convergence; its weights are then polished on the optimal face.
+//!
+//! *Certificates.* The two problems are dual to each other, and any `w` with
+//! `||w||_2 <= 1` and any simplex weights `lambda` bracket the common optimum:
+//! `min_j w . (mu_E - mu_j) <= t* <= ||mu_E - M lambda||_2`. Each solve evaluates that
+//! bracket from its own primal and dual variables. An answer is used only when
+//! Clarabel reports `Solved`, or `AlmostSolved` (reduced accuracy, accepted on
+//! purpose because near convergence the problems become degenerate), *and* the
+//! bracket is narrower than [`CERTIFICATE_TOLERANCE`] (in units of `c`). Anything else
+//! is an [`IrlError::Solver`], never a silently wrong `w` or mixture.
+//!
+//! # Example
+//! ```
+//! use envs_gridworld::{Gridworld, GridworldConfig};
+//! use irl::{Config, Method, apprenticeship, mu_expert_exact};
+//! use solvers::{Planner, PolicyIteration};
+//!
+//! let world = Gridworld::new(&GridworldConfig { size: 16, macrocell: 4, ..Default::default() }, 2)?;
+//! let (mdp, phi) = (world.mdp(), world.features());
+//! let planner = PolicyIteration::default();
+//!
+//! // The expert is optimal for the true reward; mu_E is exact.
+//! let expert = planner.plan(mdp, &phi.reward(world.true_weights())?, None)?.policy;
+//! let mu_expert = mu_expert_exact(mdp, phi, &expert)?;
+//!
+//! // gamma = 0.99, so values (and mu) reach 100: epsilon = 0.3 is 3e-3 of that.
+//! let config = Config { method: Method::Projection, epsilon: 0.3, ..Config::default() };
+//! let outcome = apprenticeship(mdp, phi, &mu_expert, &planner, &config)?;
+//! assert!(outcome.converged());
+//! assert!(outcome.iterations.windows(2).all(|p| p[1].t <= p[0].t));
+//!
+//! // The output mixture: at most k + 1 = 17 policies, within epsilon of mu_E, hence
+//! // within epsilon of the expert's value for the true reward (Eq. 6-9).
+//! let learned = outcome.mixture()?;
+//! assert!(learned.distance <= 0.3);
+//! assert!(learned.mixture.policies().len() <= 17);
+//! let w = world.true_weights();
+//! let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+//! assert!((dot(w, &learned.point) - dot(w, &mu_expert)).abs() <= 0.3);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+mod baselines;
+mod error;
+mod expert;
+mod geometry;
+mod learn;
+
+pub use baselines::{mimic, parameterized_majority, parameterized_stochastic};
+pub use error::{IrlError, Result};
+pub use expert::{mu_expert_empirical, mu_expert_exact};
+pub use geometry::{CERTIFICATE_TOLERANCE, ClosestPoint, caratheodory, closest_point};
+pub use learn::{
+    Config, Iteration, LearnedMixture, Method, Outcome, Termination, apprenticeship, apprenticeship_observed,
+    best_policy,
+};

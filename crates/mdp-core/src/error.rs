@@ -40,7 +40,9 @@ pub enum MdpError {
         bound: usize,
     },
     /// A transition probability is NaN, infinite, negative or above one.
-    #[error("transition {index} (state {state}, action {action}, next state {next_state}): probability {probability} is not in [0, 1]")]
+    #[error(
+        "transition {index} (state {state}, action {action}, next state {next_state}): probability {probability} is not in [0, 1]"
+    )]
     Probability {
         /// Position of the transition in the input.
         index: usize,

@@ -1,10 +1,10 @@
 //! Exact policy evaluation: discounted state visitation, values and feature
 //! expectations (Eq. 4) by one sparse LU of `I - gamma P_pi^T`.
 
+use faer::Mat;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
-use faer::Mat;
 
 use crate::features::dot;
 use crate::{Features, MdpError, Mixture, Policy, Result, Reward, TabularMdp};
@@ -120,22 +120,38 @@ impl PolicySystem<'_, '_> {
 
 fn check_policy(mdp: &TabularMdp, policy: &Policy) -> Result<()> {
     if policy.n_states() != mdp.n_states() {
-        return Err(MdpError::Mismatch { what: "policy states against mdp states", got: policy.n_states(), expected: mdp.n_states() });
+        return Err(MdpError::Mismatch {
+            what: "policy states against mdp states",
+            got: policy.n_states(),
+            expected: mdp.n_states(),
+        });
     }
     if policy.n_actions() != mdp.n_actions() {
-        return Err(MdpError::Mismatch { what: "policy actions against mdp actions", got: policy.n_actions(), expected: mdp.n_actions() });
+        return Err(MdpError::Mismatch {
+            what: "policy actions against mdp actions",
+            got: policy.n_actions(),
+            expected: mdp.n_actions(),
+        });
     }
     Ok(())
 }
 
 fn check_features(mdp: &TabularMdp, features: &Features) -> Result<()> {
     if features.n_states() != mdp.n_states() {
-        return Err(MdpError::Mismatch { what: "feature rows against mdp states", got: features.n_states(), expected: mdp.n_states() });
+        return Err(MdpError::Mismatch {
+            what: "feature rows against mdp states",
+            got: features.n_states(),
+            expected: mdp.n_states(),
+        });
     }
     if let crate::FeatureKind::StateAction { n_actions } = features.kind()
         && n_actions != mdp.n_actions()
     {
-        return Err(MdpError::Mismatch { what: "feature actions against mdp actions", got: n_actions, expected: mdp.n_actions() });
+        return Err(MdpError::Mismatch {
+            what: "feature actions against mdp actions",
+            got: n_actions,
+            expected: mdp.n_actions(),
+        });
     }
     Ok(())
 }
@@ -181,7 +197,11 @@ pub fn feature_expectations(mdp: &TabularMdp, features: &Features, policy: &Poli
 /// Exact values `V^pi` for `reward`.
 pub fn policy_values(mdp: &TabularMdp, reward: &Reward, policy: &Policy) -> Result<Vec<f64>> {
     if reward.n_states() != mdp.n_states() {
-        return Err(MdpError::Mismatch { what: "reward states against mdp states", got: reward.n_states(), expected: mdp.n_states() });
+        return Err(MdpError::Mismatch {
+            what: "reward states against mdp states",
+            got: reward.n_states(),
+            expected: mdp.n_states(),
+        });
     }
     Ok(Evaluator::new(mdp)?.factorize(policy)?.values_for(&policy_reward(reward, policy)))
 }
@@ -208,4 +228,3 @@ impl Mixture {
         Ok(mu)
     }
 }
-

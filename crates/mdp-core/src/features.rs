@@ -110,11 +110,8 @@ impl Features {
         if let Some(&c) = columns.iter().find(|&&c| c >= self.n_features) {
             return Err(MdpError::Mismatch { what: "selected feature index", got: c, expected: self.n_features });
         }
-        let values = self
-            .values
-            .chunks_exact(self.n_features)
-            .flat_map(|row| columns.iter().map(move |&c| row[c]))
-            .collect();
+        let values =
+            self.values.chunks_exact(self.n_features).flat_map(|row| columns.iter().map(move |&c| row[c])).collect();
         Self::build(self.kind, self.n_states, columns.len(), values)
     }
 

@@ -50,4 +50,6 @@ pub use evaluation::{
 pub use features::{FeatureKind, Features, Reward, dot};
 pub use mdp::{SUM_TOLERANCE, SuccessorBlock, TabularMdp, Transition};
 pub use policy::{Mixture, Policy};
-pub use rollout::{Trajectory, empirical_feature_expectations, epsilon_horizon, sample_trajectories, sample_trajectory};
+pub use rollout::{
+    Trajectory, empirical_feature_expectations, epsilon_horizon, sample_trajectories, sample_trajectory,
+};

@@ -47,11 +47,7 @@ impl<'a> SuccessorBlock<'a> {
     /// `sum_j P(s_j | s, a) values[s_j]`.
     #[inline]
     pub fn expected(&self, action: usize, values: &[f64]) -> f64 {
-        self.row(action)
-            .iter()
-            .zip(self.successors)
-            .map(|(p, &next)| p * values[next as usize])
-            .sum()
+        self.row(action).iter().zip(self.successors).map(|(p, &next)| p * values[next as usize]).sum()
     }
 }
 
@@ -108,11 +104,9 @@ impl TabularMdp {
         // Validate and bucket the entries by source state.
         let mut entries: Vec<(u32, u32, u32, f64)> = Vec::new();
         for (index, t) in transitions.into_iter().enumerate() {
-            for (what, value, bound) in [
-                ("state", t.state, n_states),
-                ("action", t.action, n_actions),
-                ("next state", t.next_state, n_states),
-            ] {
+            for (what, value, bound) in
+                [("state", t.state, n_states), ("action", t.action, n_actions), ("next state", t.next_state, n_states)]
+            {
                 if value >= bound {
                     return Err(MdpError::TransitionIndex { index, what, value, bound });
                 }
@@ -167,16 +161,7 @@ impl TabularMdp {
         }
 
         let initial_cdf = cumulative(&initial);
-        Ok(Self {
-            n_states,
-            n_actions,
-            gamma,
-            initial,
-            initial_cdf,
-            offsets,
-            successors,
-            probabilities,
-        })
+        Ok(Self { n_states, n_actions, gamma, initial, initial_cdf, offsets, successors, probabilities })
     }
 
     /// Number of states `|S|`.
@@ -273,11 +258,7 @@ fn cumulative(p: &[f64]) -> Vec<f64> {
 pub(crate) fn sample_cumulative(cdf: &[f64], u: f64) -> usize {
     let target = u * cdf[cdf.len() - 1];
     let i = cdf.partition_point(|&c| c <= target);
-    if i < cdf.len() {
-        i
-    } else {
-        (1..cdf.len()).rev().find(|&i| cdf[i] > cdf[i - 1]).unwrap_or(0)
-    }
+    if i < cdf.len() { i } else { (1..cdf.len()).rev().find(|&i| cdf[i] > cdf[i - 1]).unwrap_or(0) }
 }
 
 /// Index drawn with probability `p[i]` by a linear scan (rows here are short).
@@ -307,7 +288,16 @@ mod tests {
             2,
             0.9,
             vec![1.0, 0.0, 0.0],
-            [t(0, 0, 1, 0.7), t(0, 0, 0, 0.3), t(0, 1, 2, 1.0), t(1, 0, 1, 1.0), t(1, 1, 1, 0.5), t(1, 1, 1, 0.5), t(2, 0, 0, 1.0), t(2, 1, 0, 1.0)],
+            [
+                t(0, 0, 1, 0.7),
+                t(0, 0, 0, 0.3),
+                t(0, 1, 2, 1.0),
+                t(1, 0, 1, 1.0),
+                t(1, 1, 1, 0.5),
+                t(1, 1, 1, 0.5),
+                t(2, 0, 0, 1.0),
+                t(2, 1, 0, 1.0),
+            ],
         )
         .unwrap();
         let block = mdp.block(0);
@@ -342,7 +332,8 @@ mod tests {
     #[test]
     fn sampling_follows_the_probabilities() {
         use rand::SeedableRng;
-        let mdp = TabularMdp::new(2, 1, 0.5, vec![0.25, 0.75], [t(0, 0, 0, 0.2), t(0, 0, 1, 0.8), t(1, 0, 1, 1.0)]).unwrap();
+        let mdp =
+            TabularMdp::new(2, 1, 0.5, vec![0.25, 0.75], [t(0, 0, 0, 0.2), t(0, 0, 1, 0.8), t(1, 0, 1, 1.0)]).unwrap();
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         let n = 20_000;
         let starts = (0..n).filter(|_| mdp.sample_initial(&mut rng) == 1).count();

@@ -39,7 +39,7 @@ impl Policy {
         if probabilities.is_empty() || n_actions == 0 {
             return Err(MdpError::NoData("policy"));
         }
-        if probabilities.len() % n_actions != 0 {
+        if !probabilities.len().is_multiple_of(n_actions) {
             return Err(MdpError::Length {
                 what: "stochastic policy table",
                 got: probabilities.len(),
@@ -126,16 +126,28 @@ impl Mixture {
             return Err(MdpError::NoData("mixture"));
         }
         if weights.len() != policies.len() {
-            return Err(MdpError::Mismatch { what: "mixture weights against policies", got: weights.len(), expected: policies.len() });
+            return Err(MdpError::Mismatch {
+                what: "mixture weights against policies",
+                got: weights.len(),
+                expected: policies.len(),
+            });
         }
         check_distribution("mixture weights", &weights)?;
         let (n_states, n_actions) = (policies[0].n_states(), policies[0].n_actions());
         for p in &policies {
             if p.n_states() != n_states {
-                return Err(MdpError::Mismatch { what: "states of a mixture component", got: p.n_states(), expected: n_states });
+                return Err(MdpError::Mismatch {
+                    what: "states of a mixture component",
+                    got: p.n_states(),
+                    expected: n_states,
+                });
             }
             if p.n_actions() != n_actions {
-                return Err(MdpError::Mismatch { what: "actions of a mixture component", got: p.n_actions(), expected: n_actions });
+                return Err(MdpError::Mismatch {
+                    what: "actions of a mixture component",
+                    got: p.n_actions(),
+                    expected: n_actions,
+                });
             }
         }
         let mut acc = 0.0;
@@ -183,6 +195,9 @@ mod tests {
         let m = Mixture::new(vec![d.clone(), d], vec![0.25, 0.75]).unwrap();
         assert_eq!(m.weights(), &[0.25, 0.75]);
         assert!(matches!(Mixture::new(vec![p.clone()], vec![0.5]), Err(MdpError::DistributionSum { .. })));
-        assert!(matches!(Mixture::new(vec![p, Policy::uniform(2, 4).unwrap()], vec![0.5, 0.5]), Err(MdpError::Mismatch { .. })));
+        assert!(matches!(
+            Mixture::new(vec![p, Policy::uniform(2, 4).unwrap()], vec![0.5, 0.5]),
+            Err(MdpError::Mismatch { .. })
+        ));
     }
 }

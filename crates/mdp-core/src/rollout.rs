@@ -24,14 +24,26 @@ impl Trajectory {
             return Err(MdpError::EmptyTrajectory(index));
         }
         if let Some(t) = self.states.iter().position(|&s| s >= n_states) {
-            return Err(MdpError::StateIndex { what: format!("trajectory {index}, step {t}"), state: self.states[t], n_states });
+            return Err(MdpError::StateIndex {
+                what: format!("trajectory {index}, step {t}"),
+                state: self.states[t],
+                n_states,
+            });
         }
         if let Some(actions) = &self.actions {
             if actions.len() != self.states.len() {
-                return Err(MdpError::ActionCount { trajectory: index, actions: actions.len(), states: self.states.len() });
+                return Err(MdpError::ActionCount {
+                    trajectory: index,
+                    actions: actions.len(),
+                    states: self.states.len(),
+                });
             }
             if let Some(t) = actions.iter().position(|&a| a >= n_actions) {
-                return Err(MdpError::ActionIndex { what: format!("trajectory {index}, step {t}"), action: actions[t], n_actions });
+                return Err(MdpError::ActionIndex {
+                    what: format!("trajectory {index}, step {t}"),
+                    action: actions[t],
+                    n_actions,
+                });
             }
         }
         Ok(())
@@ -59,7 +71,12 @@ pub fn epsilon_horizon(gamma: f64, epsilon: f64) -> Result<usize> {
 
 /// Samples one trajectory of `horizon` steps: `s_0 ~ D`, `a_t ~ pi(. | s_t)`,
 /// `s_{t+1} ~ P(. | s_t, a_t)`.
-pub fn sample_trajectory<R: Rng + ?Sized>(mdp: &TabularMdp, policy: &Policy, horizon: usize, rng: &mut R) -> Trajectory {
+pub fn sample_trajectory<R: Rng + ?Sized>(
+    mdp: &TabularMdp,
+    policy: &Policy,
+    horizon: usize,
+    rng: &mut R,
+) -> Trajectory {
     assert_eq!(policy.n_states(), mdp.n_states(), "policy and mdp disagree on the number of states");
     let mut states = Vec::with_capacity(horizon);
     let mut actions = Vec::with_capacity(horizon);
@@ -89,7 +106,12 @@ pub fn sample_trajectories<R: Rng + ?Sized>(
 impl Mixture {
     /// Samples a trajectory of the mixture: the component is drawn once, at the start,
     /// and followed for the whole trajectory (Sec. 2). Returns the component index too.
-    pub fn sample_trajectory<R: Rng + ?Sized>(&self, mdp: &TabularMdp, horizon: usize, rng: &mut R) -> (usize, Trajectory) {
+    pub fn sample_trajectory<R: Rng + ?Sized>(
+        &self,
+        mdp: &TabularMdp,
+        horizon: usize,
+        rng: &mut R,
+    ) -> (usize, Trajectory) {
         let i = self.sample_component(rng);
         (i, sample_trajectory(mdp, &self.policies()[i], horizon, rng))
     }
@@ -98,7 +120,11 @@ impl Mixture {
 /// The empirical feature expectations of Eq. 5,
 /// `mu_hat = (1/m) sum_i sum_t gamma^t phi(s_t^(i))`, over trajectories of any length
 /// (each truncated where it ends). State-action features need the actions.
-pub fn empirical_feature_expectations(features: &Features, gamma: f64, trajectories: &[Trajectory]) -> Result<Vec<f64>> {
+pub fn empirical_feature_expectations(
+    features: &Features,
+    gamma: f64,
+    trajectories: &[Trajectory],
+) -> Result<Vec<f64>> {
     if !(0.0..1.0).contains(&gamma) {
         return Err(MdpError::Discount(gamma));
     }

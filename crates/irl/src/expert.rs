@@ -1,0 +1,96 @@
+//! The expert's feature expectations `mu_E`: exactly from a policy (Eq. 4) or
+//! estimated from demonstrations (Eq. 5).
+
+use mdp_core::{Features, Policy, TabularMdp, Trajectory, empirical_feature_expectations, feature_expectations};
+
+use crate::error::{IrlError, Result};
+use crate::learn::check_features;
+
+/// `mu_E = mu(pi_E)` exactly (Eq. 4), for an expert given as a policy.
+pub fn mu_expert_exact(mdp: &TabularMdp, features: &Features, expert: &Policy) -> Result<Vec<f64>> {
+    check_features(mdp, features)?;
+    Ok(feature_expectations(mdp, features, expert)?)
+}
+
+/// The estimate `mu_hat_E = (1/m) sum_i sum_t gamma^t phi(s_t^(i))` of Eq. 5 from `m`
+/// demonstrations of any lengths, each summed over the steps it has (footnote 4:
+/// truncating at the epsilon-horizon changes `mu` by at most epsilon).
+///
+/// Errors if there is no trajectory, if a trajectory is empty, names a state or an
+/// action outside `mdp`, or lacks the actions that state-action features need.
+pub fn mu_expert_empirical(mdp: &TabularMdp, features: &Features, demonstrations: &[Trajectory]) -> Result<Vec<f64>> {
+    check_features(mdp, features)?;
+    if demonstrations.is_empty() {
+        return Err(IrlError::Empty("set of demonstrations"));
+    }
+    for (i, trajectory) in demonstrations.iter().enumerate() {
+        trajectory.validate(i, mdp.n_states(), mdp.n_actions())?;
+    }
+    Ok(empirical_feature_expectations(features, mdp.gamma(), demonstrations)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mdp_core::{MdpError, Transition, epsilon_horizon, sample_trajectories};
+    use rand::{SeedableRng, rngs::StdRng};
+
+    /// Two states; action 0 stays, action 1 switches; start in state 0; one-hot features.
+    fn two_states() -> (TabularMdp, Features) {
+        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+        let mdp = TabularMdp::new(2, 2, 0.9, vec![1.0, 0.0], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
+        (mdp, Features::from_rows(&[vec![1.0, 0.0], vec![0.0, 1.0]]).unwrap())
+    }
+
+    fn traj(states: Vec<usize>) -> Trajectory {
+        Trajectory { states, actions: None }
+    }
+
+    #[test]
+    fn exact_and_empirical_expert_feature_expectations() {
+        let (mdp, phi) = two_states();
+        // Always switch: 0, 1, 0, 1, ... so mu = (1, gamma) / (1 - gamma^2) (Eq. 4).
+        let switch = Policy::deterministic(vec![1, 1], 2).unwrap();
+        let mu = mu_expert_exact(&mdp, &phi, &switch).unwrap();
+        assert!((mu[0] - 1.0 / 0.19).abs() < 1e-12 && (mu[1] - 0.9 / 0.19).abs() < 1e-12);
+        // Eq. 5 over trajectories of different lengths: (1 + 0.81, 0.9) and (1, 0).
+        let mu = mu_expert_empirical(&mdp, &phi, &[traj(vec![0, 1, 0]), traj(vec![0])]).unwrap();
+        assert!((mu[0] - (1.81 + 1.0) / 2.0).abs() < 1e-12 && (mu[1] - 0.45).abs() < 1e-12);
+    }
+
+    #[test]
+    fn monte_carlo_estimate_is_within_the_hoeffding_interval() {
+        // Theorem 2's Eq. 18: (1 - gamma) |mu_i - mu_hat_i| <= tau with probability
+        // >= 1 - 2 exp(-2 tau^2 m) per component; plus the truncation of footnote 4.
+        let (mdp, phi) = two_states();
+        let uniform = Policy::uniform(2, 2).unwrap();
+        let exact = mu_expert_exact(&mdp, &phi, &uniform).unwrap();
+        let (m, truncation, delta): (usize, f64, f64) = (2000, 1e-3, 1e-9);
+        let horizon = epsilon_horizon(mdp.gamma(), truncation).unwrap();
+        let demos = sample_trajectories(&mdp, &uniform, m, horizon, &mut StdRng::seed_from_u64(4));
+        let estimate = mu_expert_empirical(&mdp, &phi, &demos).unwrap();
+        let tau = ((2.0 * 2.0 / delta).ln() / (2.0 * m as f64)).sqrt();
+        for (e, x) in estimate.iter().zip(&exact) {
+            assert!((e - x).abs() <= tau / (1.0 - mdp.gamma()) + truncation, "{estimate:?} vs {exact:?}");
+        }
+    }
+
+    #[test]
+    fn bad_demonstrations_are_errors() {
+        let (mdp, phi) = two_states();
+        assert!(matches!(mu_expert_empirical(&mdp, &phi, &[]), Err(IrlError::Empty(_))));
+        let err = mu_expert_empirical(&mdp, &phi, &[traj(vec![0]), traj(vec![0, 5])]).unwrap_err();
+        assert!(matches!(err, IrlError::Mdp(MdpError::StateIndex { state: 5, .. })), "{err:?}");
+        let err = mu_expert_empirical(&mdp, &phi, &[traj(vec![])]).unwrap_err();
+        assert!(matches!(err, IrlError::Mdp(MdpError::EmptyTrajectory(0))), "{err:?}");
+        let bad_action = Trajectory { states: vec![0, 1], actions: Some(vec![0, 2]) };
+        assert!(matches!(
+            mu_expert_empirical(&mdp, &phi, &[bad_action]),
+            Err(IrlError::Mdp(MdpError::ActionIndex { .. }))
+        ));
+        let three = Features::from_rows(&[vec![1.0], vec![0.0], vec![0.5]]).unwrap();
+        assert!(matches!(mu_expert_empirical(&mdp, &three, &[traj(vec![0])]), Err(IrlError::Length { .. })));
+        let policy = Policy::deterministic(vec![0, 0, 0], 2).unwrap();
+        assert!(matches!(mu_expert_exact(&mdp, &phi, &policy), Err(IrlError::Mdp(MdpError::Mismatch { .. }))));
+    }
+}

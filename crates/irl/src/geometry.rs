@@ -1,0 +1,673 @@
+//! Convex-hull geometry of feature expectations: the max-margin step (Eq. 10-12), the
+//! closest point of the hull (the QP at the end of Sec. 3) and Caratheodory's
+//! reduction (footnote 6).
+//!
+//! See the crate documentation, "Numerics", for the scaling and the certificates.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use mdp_core::dot;
+
+use crate::error::{IrlError, Result, check_finite, check_length};
+
+/// Width of the primal-dual bracket on the distance, relative to the data scale
+/// `c = max_j ||mu_j - mu_E||_inf`, below which a conic solution is accepted (see the
+/// crate documentation, "Numerics").
+pub const CERTIFICATE_TOLERANCE: f64 = 1e-6;
+
+/// Mixture weights below this (after the QP) are set to zero before renormalising.
+const WEIGHT_CUTOFF: f64 = 1e-9;
+
+/// The point of the convex hull of some feature expectations closest to `mu_E`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosestPoint {
+    /// Simplex weights `lambda`, aligned with the input points.
+    pub weights: Vec<f64>,
+    /// `sum_j lambda_j mu_j`, recomputed from `weights`.
+    pub point: Vec<f64>,
+    /// `||mu_E - point||_2`, recomputed from `point`.
+    pub distance: f64,
+}
+
+/// The max-margin step's answer: `w` with `||w||_2 <= 1` and the margin `t`.
+#[derive(Debug, Clone)]
+pub(crate) struct Margin {
+    pub w: Vec<f64>,
+    pub t: f64,
+}
+
+/// Checks a set of points against `mu_expert` and returns `k`.
+fn check_points(mus: &[Vec<f64>], mu_expert: &[f64]) -> Result<usize> {
+    let k = mu_expert.len();
+    if k == 0 {
+        return Err(IrlError::Empty("expert feature expectations"));
+    }
+    check_finite("expert feature expectations", mu_expert)?;
+    if mus.is_empty() {
+        return Err(IrlError::Empty("set of feature expectations"));
+    }
+    for mu in mus {
+        check_length("feature expectations of a policy", mu, k)?;
+        check_finite("feature expectations of a policy", mu)?;
+    }
+    Ok(k)
+}
+
+/// `(mu_j - mu_E) / c` for every point, and `c = max_j ||mu_j - mu_E||_inf`.
+fn centred(mus: &[Vec<f64>], mu_expert: &[f64]) -> (Vec<Vec<f64>>, f64) {
+    let scale = mus.iter().flat_map(|mu| mu.iter().zip(mu_expert).map(|(a, b)| (a - b).abs())).fold(0.0, f64::max);
+    let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
+    let d = mus.iter().map(|mu| mu.iter().zip(mu_expert).map(|(a, b)| (a - b) * inv).collect()).collect();
+    (d, scale)
+}
+
+fn norm(x: &[f64]) -> f64 {
+    dot(x, x).sqrt()
+}
+
+/// `sum_j weights_j points_j`.
+fn combination(points: &[Vec<f64>], weights: &[f64]) -> Vec<f64> {
+    let mut p = vec![0.0; points[0].len()];
+    for (point, &l) in points.iter().zip(weights) {
+        if l != 0.0 {
+            p.iter_mut().zip(point).for_each(|(x, y)| *x += l * y);
+        }
+    }
+    p
+}
+
+/// Non-negative weights summing to one: negatives and entries below
+/// [`WEIGHT_CUTOFF`] (relative to the largest) become zero, the rest is rescaled.
+/// `None` if nothing positive is left.
+fn clean_simplex(raw: &[f64]) -> Option<Vec<f64>> {
+    let max = raw.iter().copied().filter(|x| x.is_finite()).fold(0.0, f64::max);
+    if max <= 0.0 {
+        return None;
+    }
+    let mut w: Vec<f64> = raw.iter().map(|&x| if x.is_finite() && x > WEIGHT_CUTOFF * max { x } else { 0.0 }).collect();
+    let sum: f64 = w.iter().sum();
+    w.iter_mut().for_each(|x| *x /= sum);
+    Some(w)
+}
+
+/// Bounds on the distance from the origin to the hull of the centred points
+/// `d_j = (mu_j - mu_E) / c`. Any simplex `lambda` gives the upper bound
+/// `||sum_j lambda_j d_j||`; any `w` gives, with `u = w / max(1, ||w||)`, the lower
+/// bound `max(0, min_j -u . d_j)` (weak duality of Eq. 10-12).
+fn upper_bound(d: &[Vec<f64>], lambda: &[f64]) -> f64 {
+    norm(&combination(d, lambda))
+}
+
+fn lower_bound(d: &[Vec<f64>], w: &[f64]) -> f64 {
+    let scale = norm(w).max(1.0);
+    d.iter().map(|dj| -dot(w, dj) / scale).fold(f64::INFINITY, f64::min).max(0.0)
+}
+
+/// Default Clarabel settings, silenced.
+fn settings() -> DefaultSettings<f64> {
+    DefaultSettings { verbose: false, ..DefaultSettings::default() }
+}
+
+/// Runs Clarabel and returns `(x, z)`, or the status as an error. The certificate is
+/// checked by the caller, which knows how to read `x` and `z`.
+struct Conic {
+    p: CscMatrix<f64>,
+    q: Vec<f64>,
+    a: CscMatrix<f64>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+}
+
+impl Conic {
+    fn solve(&self, settings: DefaultSettings<f64>, problem: &'static str, iteration: Option<usize>) -> Result<Solved> {
+        let fail = |status: String| IrlError::Solver { problem, status, iteration };
+        let mut solver = DefaultSolver::new(&self.p, &self.q, &self.a, &self.b, &self.cones, settings)
+            .map_err(|e| fail(format!("setup failed: {e}")))?;
+        solver.solve();
+        let s = &solver.solution;
+        match s.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {}
+            status => return Err(fail(status.to_string())),
+        }
+        if s.x.iter().chain(&s.z).any(|v| !v.is_finite()) {
+            return Err(fail(format!("{} with a non-finite solution", s.status)));
+        }
+        Ok(Solved { x: s.x.clone(), z: s.z.clone(), status: s.status })
+    }
+}
+
+struct Solved {
+    x: Vec<f64>,
+    z: Vec<f64>,
+    status: SolverStatus,
+}
+
+/// Refuses a solution whose bracket is wider than [`CERTIFICATE_TOLERANCE`].
+fn certify(
+    (lower, upper): (f64, f64),
+    status: SolverStatus,
+    problem: &'static str,
+    iteration: Option<usize>,
+) -> Result<()> {
+    let gap = upper - lower;
+    if gap <= CERTIFICATE_TOLERANCE {
+        Ok(())
+    } else {
+        Err(IrlError::Solver {
+            problem,
+            status: format!(
+                "{status} with primal-dual bracket [{lower:e}, {upper:e}] wider than {CERTIFICATE_TOLERANCE:e} (scaled)"
+            ),
+            iteration,
+        })
+    }
+}
+
+/// The max-margin step, Eq. 10-12: `max_{t, w} t` s.t. `w . mu_E >= w . mu_j + t` for
+/// every `j`, `||w||_2 <= 1`, as a second-order cone program.
+pub(crate) fn max_margin(mus: &[Vec<f64>], mu_expert: &[f64], iteration: Option<usize>) -> Result<Margin> {
+    max_margin_with(mus, mu_expert, iteration, settings())
+}
+
+/// [`max_margin`] with given solver settings (tests force failures through them).
+pub(crate) fn max_margin_with(
+    mus: &[Vec<f64>],
+    mu_expert: &[f64],
+    iteration: Option<usize>,
+    settings: DefaultSettings<f64>,
+) -> Result<Margin> {
+    const PROBLEM: &str = "max-margin step";
+    let k = check_points(mus, mu_expert)?;
+    let n = mus.len();
+    // d_j = (mu_j - mu_E) / c, so the margin rows read `d_j . w + t <= 0`.
+    let (d, scale) = centred(mus, mu_expert);
+    if scale == 0.0 {
+        // Every mu_j equals mu_E: the margin is 0 whatever w.
+        return Ok(Margin { w: vec![0.0; k], t: 0.0 });
+    }
+    // x = [w (k), t]; minimise -t.
+    let mut q = vec![0.0; k + 1];
+    q[k] = -1.0;
+    // Rows 0..n:  d_j . w + t + s_j = 0,          s_j >= 0   (Eq. 11)
+    // Row n:      0 + s = 1                       (the cone's head)
+    // Rows n+1..: -w_c + s = 0                    (s_head, s_tail) in SOC (Eq. 12)
+    let (mut rows, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+    for (j, dj) in d.iter().enumerate() {
+        for (c, &v) in dj.iter().enumerate() {
+            if v != 0.0 {
+                rows.push(j);
+                cols.push(c);
+                vals.push(v);
+            }
+        }
+        rows.push(j);
+        cols.push(k);
+        vals.push(1.0);
+    }
+    for c in 0..k {
+        rows.push(n + 1 + c);
+        cols.push(c);
+        vals.push(-1.0);
+    }
+    let mut b = vec![0.0; n + 1 + k];
+    b[n] = 1.0;
+    let conic = Conic {
+        p: CscMatrix::zeros((k + 1, k + 1)),
+        q,
+        a: CscMatrix::new_from_triplets(n + 1 + k, k + 1, rows, cols, vals),
+        b,
+        cones: vec![SupportedConeT::NonnegativeConeT(n), SupportedConeT::SecondOrderConeT(k + 1)],
+    };
+    let solved = conic.solve(settings, PROBLEM, iteration)?;
+    let w = solved.x[..k].to_vec();
+    let t = solved.x[k];
+    // The duals of the margin rows sum to one at the optimum (stationarity in t) and
+    // are the closest-point weights: the dual problem is the QP of Sec. 3.
+    let lambda = clean_simplex(&solved.z[..n]).ok_or_else(|| IrlError::Solver {
+        problem: PROBLEM,
+        status: format!("{} with no positive dual weight", solved.status),
+        iteration,
+    })?;
+    let (lower, upper) = (lower_bound(&d, &w), upper_bound(&d, &lambda));
+    certify((lower, upper), solved.status, PROBLEM, iteration)?;
+    // w = 0 is feasible with t = 0, so t* >= 0: a negative t is solver round-off.
+    // (`+ 0.0` turns a -0 into 0.)
+    Ok(Margin { w, t: t.clamp(lower, upper) * scale + 0.0 })
+}
+
+/// The point of the convex hull of `mus` closest to `mu_expert` (Sec. 3, after
+/// Eq. 13): `min ||mu_E - mu||_2` s.t. `mu = sum_j lambda_j mu_j`, `lambda >= 0`,
+/// `sum_j lambda_j = 1`.
+///
+/// Solved lifted to `x = [lambda, y, r]` with `y = M lambda - mu_E` (on centred,
+/// scaled data), which keeps the problem sparse and well conditioned, minimising
+/// `r >= ||y||_2`: the QP's second-order-cone form. Minimising `||y||^2` instead would
+/// let the solver's absolute gap of 1e-8 on the objective leave the distance itself
+/// uncertain by 1e-4 when `mu_E` is close to the hull. The weights are
+/// cleaned (negatives and entries below 1e-9 of the largest set to zero, then
+/// renormalised) and polished: on the optimal face that strict complementarity
+/// names (`lambda_j` above its dual), the exact affine projection is solved by least
+/// squares and kept if it stays in the simplex and is no farther.
+/// `point` and `distance` are recomputed from the final weights, so the three fields
+/// agree exactly. Errors if the points are empty, of different
+/// lengths or non-finite, or if the solver does not return a certified optimum.
+pub fn closest_point(mus: &[Vec<f64>], mu_expert: &[f64]) -> Result<ClosestPoint> {
+    closest_point_with(mus, mu_expert, settings())
+}
+
+pub(crate) fn closest_point_with(
+    mus: &[Vec<f64>],
+    mu_expert: &[f64],
+    settings: DefaultSettings<f64>,
+) -> Result<ClosestPoint> {
+    const PROBLEM: &str = "closest-point problem";
+    let k = check_points(mus, mu_expert)?;
+    let n = mus.len();
+    let finish = |weights: Vec<f64>| {
+        let point = combination(mus, &weights);
+        let distance = norm(&point.iter().zip(mu_expert).map(|(p, e)| e - p).collect::<Vec<_>>());
+        ClosestPoint { weights, point, distance }
+    };
+    let (d, scale) = centred(mus, mu_expert);
+    if n == 1 || scale == 0.0 {
+        let mut weights = vec![0.0; n];
+        weights[0] = 1.0;
+        return Ok(finish(weights));
+    }
+    // x = [lambda (n), y (k), r]; minimise r subject to ||y||_2 <= r. (The norm, not
+    // its square: the solver's absolute gap then bounds the distance itself.)
+    // Rows 0..k:       D lambda - y = 0   (zero cone)
+    // Row k:           1' lambda = 1      (zero cone)
+    // Rows k+1..k+1+n: -lambda + s = 0    (s >= 0)
+    // Rows k+1+n..:    (r, y) - s = 0     (s in the second-order cone)
+    let (mut rows, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+    for (j, dj) in d.iter().enumerate() {
+        for (r, &v) in dj.iter().enumerate() {
+            if v != 0.0 {
+                rows.push(r);
+                cols.push(j);
+                vals.push(v);
+            }
+        }
+        rows.push(k);
+        cols.push(j);
+        vals.push(1.0);
+        rows.push(k + 1 + j);
+        cols.push(j);
+        vals.push(-1.0);
+    }
+    let soc = k + 1 + n;
+    for r in 0..k {
+        rows.extend([r, soc + 1 + r]);
+        cols.extend([n + r, n + r]);
+        vals.extend([-1.0, -1.0]);
+    }
+    rows.push(soc);
+    cols.push(n + k);
+    vals.push(-1.0);
+    let mut b = vec![0.0; soc + k + 1];
+    b[k] = 1.0;
+    let mut q = vec![0.0; n + k + 1];
+    q[n + k] = 1.0;
+    let conic = Conic {
+        p: CscMatrix::zeros((n + k + 1, n + k + 1)),
+        q,
+        a: CscMatrix::new_from_triplets(soc + k + 1, n + k + 1, rows, cols, vals),
+        b,
+        cones: vec![
+            SupportedConeT::ZeroConeT(k + 1),
+            SupportedConeT::NonnegativeConeT(n),
+            SupportedConeT::SecondOrderConeT(k + 1),
+        ],
+    };
+    let solved = conic.solve(settings, PROBLEM, None)?;
+    let mut weights = clean_simplex(&solved.x[..n]).ok_or_else(|| IrlError::Solver {
+        problem: PROBLEM,
+        status: format!("{} with no positive weight", solved.status),
+        iteration: None,
+    })?;
+    // Strict complementarity names the optimal face: lambda_j > 0 = z_j on it,
+    // lambda_j = 0 < z_j off it (z_j: the dual of lambda_j >= 0).
+    let face: Vec<f64> = weights.iter().zip(&solved.z[k + 1..]).map(|(&l, &z)| if l > z { l } else { 0.0 }).collect();
+    if let Some(polished) = polish(&d, &face)
+        && norm(&combination(&d, &polished)) <= norm(&combination(&d, &weights))
+    {
+        weights = polished;
+    }
+    // Certificate: the duals of the rows `D lambda - y = 0` are the max-margin `w`
+    // (up to sign; both signs give valid bounds), and `-y / ||y||` from the cleaned
+    // point is another candidate.
+    let y = combination(&d, &weights);
+    let ny = norm(&y);
+    let from_point: Vec<f64> = if ny > 0.0 { y.iter().map(|v| -v / ny).collect() } else { vec![0.0; k] };
+    let dual = &solved.z[..k];
+    let negated: Vec<f64> = dual.iter().map(|v| -v).collect();
+    let lower = [&from_point[..], dual, &negated].iter().map(|u| lower_bound(&d, u)).fold(0.0, f64::max);
+    certify((lower, ny), solved.status, PROBLEM, None)?;
+    Ok(finish(weights))
+}
+
+/// Active-set polish of interior-point weights: on their support `S`, the exact
+/// minimiser of `||sum_{j in S} lambda_j d_j||` subject to `sum lambda = 1` (the
+/// projection of the origin onto the affine hull of the support), by least squares
+/// in `lambda_j, j != r`, with `lambda_r = 1 - sum_{j != r} lambda_j` for the `r` of
+/// largest weight. `None` if the support's points are affinely dependent (to 1e-12) or
+/// the minimiser leaves the simplex, i.e. the interior-point support was not the
+/// optimal face.
+fn polish(d: &[Vec<f64>], weights: &[f64]) -> Option<Vec<f64>> {
+    let support: Vec<usize> = (0..weights.len()).filter(|&j| weights[j] > 0.0).collect();
+    let r = *support.iter().max_by(|&&a, &&b| weights[a].total_cmp(&weights[b]))?;
+    let others: Vec<usize> = support.iter().copied().filter(|&j| j != r).collect();
+    let mut polished = vec![0.0; weights.len()];
+    if others.is_empty() {
+        polished[r] = 1.0;
+        return Some(polished);
+    }
+    // Normal equations G x = h with G = E'E, h = -E' d_r, E = [d_j - d_r].
+    let m = others.len();
+    let e: Vec<Vec<f64>> = others.iter().map(|&j| d[j].iter().zip(&d[r]).map(|(a, b)| a - b).collect()).collect();
+    let mut g = vec![0.0; m * (m + 1)];
+    for a in 0..m {
+        for b in 0..m {
+            g[a * (m + 1) + b] = dot(&e[a], &e[b]);
+        }
+        g[a * (m + 1) + m] = -dot(&e[a], &d[r]);
+    }
+    let x = solve_augmented(&mut g, m)?;
+    for (&j, &xj) in others.iter().zip(&x) {
+        polished[j] = xj;
+    }
+    polished[r] = 1.0 - x.iter().sum::<f64>();
+    if polished.iter().any(|l| l.is_nan() || *l < -1e-12) {
+        return None;
+    }
+    clean_simplex(&polished)
+}
+
+/// Solves the `m x m` system stored row-major with its right-hand side as column
+/// `m` (`m x (m + 1)`), by Gaussian elimination with partial pivoting; `None` if a
+/// pivot falls below `1e-12` of the largest diagonal entry.
+fn solve_augmented(g: &mut [f64], m: usize) -> Option<Vec<f64>> {
+    let w = m + 1;
+    let tiny = 1e-12 * (0..m).map(|i| g[i * w + i].abs()).fold(0.0, f64::max);
+    for col in 0..m {
+        let pivot_row = (col..m).max_by(|&a, &b| g[a * w + col].abs().total_cmp(&g[b * w + col].abs()))?;
+        let pivot = g[pivot_row * w + col].abs();
+        if pivot.is_nan() || pivot <= tiny {
+            return None;
+        }
+        if pivot_row != col {
+            for c in 0..w {
+                g.swap(pivot_row * w + c, col * w + c);
+            }
+        }
+        for r in col + 1..m {
+            let f = g[r * w + col] / g[col * w + col];
+            if f != 0.0 {
+                for c in col..w {
+                    g[r * w + c] -= f * g[col * w + c];
+                }
+            }
+        }
+    }
+    let mut x = vec![0.0; m];
+    for i in (0..m).rev() {
+        let tail: f64 = (i + 1..m).map(|c| g[i * w + c] * x[c]).sum();
+        x[i] = (g[i * w + m] - tail) / g[i * w + i];
+    }
+    Some(x)
+}
+
+/// Caratheodory's reduction (footnote 6): weights with the same combination
+/// `sum_j lambda_j mu_j` (and the same sum) supported on at most `k + 1` points.
+///
+/// While the support has more than `k + 1` points, the `(k + 1) x |support|` matrix
+/// `[M; 1']` restricted to the support has a null vector `v` (`M v = 0`,
+/// `sum v = 0`); moving along `-v` until the first weight hits zero keeps the point
+/// and the sum and drops one point. The null vector comes from Gauss-Jordan
+/// elimination with full pivoting on rows scaled to `[-1, 1]`, so it is accurate to
+/// round-off whatever the conditioning of the points.
+///
+/// `weights` must be finite and non-negative with a positive sum, one per point.
+pub fn caratheodory(mus: &[Vec<f64>], weights: &[f64]) -> Result<Vec<f64>> {
+    if mus.is_empty() {
+        return Err(IrlError::Empty("set of feature expectations"));
+    }
+    let k = mus[0].len();
+    for mu in mus {
+        check_length("feature expectations of a policy", mu, k)?;
+        check_finite("feature expectations of a policy", mu)?;
+    }
+    check_length("mixture weights", weights, mus.len())?;
+    check_finite("mixture weights", weights)?;
+    if let Some(index) = weights.iter().position(|&w| w < 0.0) {
+        return Err(IrlError::Negative { what: "mixture weights", index, value: weights[index] });
+    }
+    if weights.iter().all(|&w| w == 0.0) {
+        return Err(IrlError::Empty("support of the mixture weights"));
+    }
+    let total: f64 = weights.iter().sum();
+    let mut lambda = weights.to_vec();
+    let mut support: Vec<usize> = (0..mus.len()).filter(|&j| lambda[j] > 0.0).collect();
+    let scale = support.iter().flat_map(|&j| mus[j].iter()).fold(0.0, |m: f64, x| m.max(x.abs()));
+    let inv = if scale > 0.0 { 1.0 / scale } else { 1.0 };
+    while support.len() > k + 1 {
+        let m = k + 1;
+        let s = support.len();
+        let mut a = vec![0.0; m * s];
+        for (col, &j) in support.iter().enumerate() {
+            for r in 0..k {
+                a[r * s + col] = mus[j][r] * inv;
+            }
+            a[k * s + col] = 1.0;
+        }
+        let mut v = null_vector(&mut a, m, s);
+        if !v.iter().any(|&x| x > 0.0) {
+            v.iter_mut().for_each(|x| *x = -*x);
+        }
+        let (hit, step) = support
+            .iter()
+            .zip(&v)
+            .enumerate()
+            .filter(|(_, (_, vj))| **vj > 0.0)
+            .map(|(col, (&j, &vj))| (col, lambda[j] / vj))
+            .fold((usize::MAX, f64::INFINITY), |best, cur| if cur.1 < best.1 { cur } else { best });
+        assert!(hit != usize::MAX, "a null vector with sum 0 has a positive entry");
+        for (col, &j) in support.iter().enumerate() {
+            lambda[j] = if col == hit { 0.0 } else { (lambda[j] - step * v[col]).max(0.0) };
+        }
+        support.retain(|&j| lambda[j] > 0.0);
+    }
+    let sum: f64 = lambda.iter().sum();
+    lambda.iter_mut().for_each(|x| *x *= total / sum);
+    Ok(lambda)
+}
+
+/// A null vector of the row-major `m x s` matrix `a` (`s > m`), by Gauss-Jordan
+/// elimination with full pivoting; `a` is overwritten. Pivots below `1e-12` of the
+/// largest entry count as zero, which only adds free columns.
+fn null_vector(a: &mut [f64], m: usize, s: usize) -> Vec<f64> {
+    debug_assert!(s > m);
+    let tiny = 1e-12 * a.iter().fold(0.0, |x: f64, y| x.max(y.abs()));
+    let mut perm: Vec<usize> = (0..s).collect();
+    let mut rank = 0;
+    while rank < m {
+        // Full pivot search over the remaining block.
+        let (mut pr, mut pc, mut best) = (rank, rank, 0.0);
+        for r in rank..m {
+            for c in rank..s {
+                let v = a[r * s + perm[c]].abs();
+                if v > best {
+                    (pr, pc, best) = (r, c, v);
+                }
+            }
+        }
+        if best <= tiny {
+            break;
+        }
+        if pr != rank {
+            for c in 0..s {
+                a.swap(pr * s + c, rank * s + c);
+            }
+        }
+        perm.swap(pc, rank);
+        let col = perm[rank];
+        let pivot = a[rank * s + col];
+        for c in 0..s {
+            a[rank * s + c] /= pivot;
+        }
+        for r in 0..m {
+            if r != rank {
+                let f = a[r * s + col];
+                if f != 0.0 {
+                    for c in 0..s {
+                        a[r * s + c] -= f * a[rank * s + c];
+                    }
+                }
+            }
+        }
+        rank += 1;
+    }
+    // Free column perm[rank] gets 1; pivot variable i gets -a[i, free].
+    let free = perm[rank];
+    let mut v = vec![0.0; s];
+    v[free] = 1.0;
+    for i in 0..rank {
+        v[perm[i]] = -a[i * s + free];
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+    /// The closest point is polished to round-off; the SOCP is good to its 1e-8.
+    const TOL: f64 = 1e-11;
+    const SOCP_TOL: f64 = 1e-7;
+
+    #[track_caller]
+    fn check_closest(mus: &[Vec<f64>], e: &[f64], point: &[f64], distance: f64) -> ClosestPoint {
+        let cp = closest_point(mus, e).unwrap();
+        assert!((cp.distance - distance).abs() < TOL, "distance {} expected {distance}", cp.distance);
+        for (a, b) in cp.point.iter().zip(point) {
+            assert!((a - b).abs() < TOL, "point {:?} expected {point:?}", cp.point);
+        }
+        assert!((cp.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(cp.weights.iter().all(|&w| w >= 0.0));
+        cp
+    }
+
+    #[test]
+    fn closest_point_matches_closed_forms_in_2d() {
+        // Segment [(0,0), (2,0)], mu_E = (1, 1): the foot of the perpendicular (1, 0).
+        let seg = [vec![0.0, 0.0], vec![2.0, 0.0]];
+        let cp = check_closest(&seg, &[1.0, 1.0], &[1.0, 0.0], 1.0);
+        assert!((cp.weights[0] - 0.5).abs() < TOL);
+        // Beyond the end of the segment: the end point.
+        let cp = check_closest(&seg, &[3.0, 4.0], &[2.0, 0.0], 17f64.sqrt());
+        assert!(cp.weights[0].abs() < TOL);
+        // Triangle (0,0), (1,0), (0,1): mu_E = (1, 1) projects to (1/2, 1/2) on the
+        // hypotenuse; (-1, -1) to the vertex (0, 0); an interior point to itself.
+        let tri = [vec![0.0, 0.0], vec![1.0, 0.0], vec![0.0, 1.0]];
+        let cp = check_closest(&tri, &[1.0, 1.0], &[0.5, 0.5], 0.5f64.sqrt());
+        assert!(cp.weights[0].abs() < TOL);
+        let cp = check_closest(&tri, &[-1.0, -1.0], &[0.0, 0.0], 2f64.sqrt());
+        assert!((cp.weights[0] - 1.0).abs() < TOL);
+        check_closest(&tri, &[0.2, 0.3], &[0.2, 0.3], 0.0);
+        // At the scale of gamma = 0.99 (mu up to 100) the answer scales exactly.
+        let big: Vec<Vec<f64>> = tri.iter().map(|p| p.iter().map(|x| 100.0 * x).collect()).collect();
+        check_closest(&big, &[100.0, 100.0], &[50.0, 50.0], 50.0 * 2f64.sqrt());
+        // One point, and points all equal to mu_E.
+        check_closest(&[vec![1.0, 2.0]], &[0.0, 0.0], &[1.0, 2.0], 5f64.sqrt());
+        check_closest(&[vec![1.0, 2.0], vec![1.0, 2.0]], &[1.0, 2.0], &[1.0, 2.0], 0.0);
+    }
+
+    #[test]
+    fn max_margin_is_the_distance_to_the_hull_and_w_is_the_normal() {
+        // Duality (Sec. 3): t* = distance to the hull, w* = unit normal.
+        let tri = [vec![0.0, 0.0], vec![1.0, 0.0], vec![0.0, 1.0]];
+        let m = max_margin(&tri, &[1.0, 1.0], None).unwrap();
+        assert!((m.t - 0.5f64.sqrt()).abs() < SOCP_TOL);
+        let s = 0.5f64.sqrt();
+        assert!((m.w[0] - s).abs() < 1e-6 && (m.w[1] - s).abs() < 1e-6, "w = {:?}", m.w);
+        // Inside the hull the margin is 0 (w = 0 is optimal).
+        let m = max_margin(&tri, &[0.2, 0.3], None).unwrap();
+        assert!(m.t.abs() < SOCP_TOL);
+        // A single point: t = ||mu_E - mu_0||, w = (mu_E - mu_0) / t.
+        let m = max_margin(&[vec![30.0, 0.0, 40.0]], &[0.0; 3], None).unwrap();
+        assert!((m.t - 50.0).abs() < 1e-5);
+        assert!((m.w[0] + 0.6).abs() < 1e-7 && (m.w[2] + 0.8).abs() < 1e-7);
+    }
+
+    #[test]
+    fn solver_failures_are_errors() {
+        let tri = [vec![0.0, 0.0], vec![1.0, 0.0], vec![0.0, 1.0]];
+        let one = DefaultSettings { verbose: false, max_iter: 1, ..DefaultSettings::default() };
+        let err = max_margin_with(&tri, &[1.0, 1.0], Some(3), one.clone()).unwrap_err();
+        assert!(
+            matches!(&err, IrlError::Solver { problem: "max-margin step", iteration: Some(3), status } if status == "MaxIterations"),
+            "{err:?}"
+        );
+        assert_eq!(err.to_string(), "the max-margin step was not solved (iteration 3): solver status MaxIterations");
+        let err = closest_point_with(&tri, &[1.0, 1.0], one).unwrap_err();
+        assert!(matches!(err, IrlError::Solver { problem: "closest-point problem", iteration: None, .. }), "{err:?}");
+        // Non-finite data never reaches the solver.
+        let err = max_margin(&tri, &[f64::NAN, 1.0], None).unwrap_err();
+        assert!(matches!(err, IrlError::NonFinite { index: 0, .. }), "{err:?}");
+        let err = closest_point(&[vec![0.0, f64::INFINITY]], &[1.0, 1.0]).unwrap_err();
+        assert!(matches!(err, IrlError::NonFinite { index: 1, .. }), "{err:?}");
+        assert!(matches!(closest_point(&[], &[1.0]), Err(IrlError::Empty(_))));
+        assert!(matches!(closest_point(&[vec![1.0]], &[1.0, 2.0]), Err(IrlError::Length { .. })));
+    }
+
+    #[test]
+    fn wide_brackets_are_refused_whatever_the_status() {
+        // AlmostSolved (or even Solved) with a bracket wider than the tolerance.
+        let err = certify((0.5, 0.5 + 1e-3), SolverStatus::AlmostSolved, "max-margin step", Some(2)).unwrap_err();
+        assert!(
+            matches!(&err, IrlError::Solver { status, iteration: Some(2), .. } if status.starts_with("AlmostSolved with primal-dual bracket")),
+            "{err:?}"
+        );
+        assert!(certify((0.5, 0.5 + 1e-9), SolverStatus::AlmostSolved, "max-margin step", None).is_ok());
+        // The bounds themselves: any w and simplex lambda bracket the distance.
+        let d = [vec![1.0, 1.0], vec![1.0, -1.0]];
+        assert!((upper_bound(&d, &[0.5, 0.5]) - 1.0).abs() < 1e-15);
+        assert!((lower_bound(&d, &[-1.0, 0.0]) - 1.0).abs() < 1e-15);
+        assert!((lower_bound(&d, &[-2.0, 0.0]) - 1.0).abs() < 1e-15, "w is scaled into the unit ball");
+        assert!(lower_bound(&d, &[1.0, 0.0]).abs() < 1e-15, "a bad w gives the trivial bound 0");
+    }
+
+    #[test]
+    fn caratheodory_keeps_the_point_on_at_most_k_plus_1_points() {
+        let mut rng = StdRng::seed_from_u64(11);
+        for k in 1..=3 {
+            for _ in 0..5 {
+                let n = 30;
+                let mus: Vec<Vec<f64>> =
+                    (0..n).map(|_| (0..k).map(|_| 100.0 * rng.random::<f64>()).collect()).collect();
+                let raw: Vec<f64> = (0..n).map(|_| rng.random::<f64>() + 0.01).collect();
+                let total: f64 = raw.iter().sum();
+                let lambda: Vec<f64> = raw.iter().map(|x| x / total).collect();
+                let reduced = caratheodory(&mus, &lambda).unwrap();
+                let support = reduced.iter().filter(|&&x| x > 0.0).count();
+                assert!(support <= k + 1, "k = {k}: support {support}");
+                assert!(reduced.iter().all(|&x| x >= 0.0));
+                assert!((reduced.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+                let (p, q) = (combination(&mus, &lambda), combination(&mus, &reduced));
+                for (a, b) in p.iter().zip(&q) {
+                    assert!((a - b).abs() < 1e-9 * 100.0, "k = {k}: {p:?} vs {q:?}");
+                }
+            }
+        }
+        // Repeated points (rank-deficient [M; 1']) and an already small support.
+        let mus = vec![vec![1.0, 1.0]; 6];
+        let reduced = caratheodory(&mus, &[1.0 / 6.0; 6]).unwrap();
+        assert!(reduced.iter().filter(|&&x| x > 0.0).count() <= 3);
+        let reduced = caratheodory(&mus[..2], &[0.25, 0.75]).unwrap();
+        assert!((reduced[1] - 0.75).abs() < 1e-15);
+        assert!(matches!(caratheodory(&mus[..2], &[-0.25, 1.25]), Err(IrlError::Negative { index: 0, .. })));
+        assert!(matches!(caratheodory(&mus[..2], &[0.0, 0.0]), Err(IrlError::Empty(_))));
+    }
+}
