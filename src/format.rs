@@ -148,7 +148,8 @@ pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
         ));
     }
     let features = Features::from_rows(&json.features).map_err(|e| FormatError::invalid(path, e))?;
-    let reward_weights = json.reward_weights.map(|w| check_weights(path, "reward_weights", w, features.n_features())).transpose()?;
+    let reward_weights =
+        json.reward_weights.map(|w| check_weights(path, "reward_weights", w, features.n_features())).transpose()?;
     Ok(MdpFile { mdp, features, reward_weights })
 }
 
@@ -165,7 +166,10 @@ fn mdp_message(e: MdpError) -> String {
 
 fn check_weights(path: &Path, what: &str, w: Vec<f64>, k: usize) -> Result<Vec<f64>> {
     if w.len() != k {
-        return Err(FormatError::invalid(path, format!("{what} has {} values, expected {k} (one per feature)", w.len())));
+        return Err(FormatError::invalid(
+            path,
+            format!("{what} has {} values, expected {k} (one per feature)", w.len()),
+        ));
     }
     if let Some(i) = w.iter().position(|x| !x.is_finite()) {
         return Err(FormatError::invalid(path, format!("{what} entry {i} is {}, expected a finite number", w[i])));
@@ -212,13 +216,22 @@ fn read_npz<R: Read + Seek>(path: &Path, reader: R) -> Result<MdpFile> {
     let weights = npz_array(path, &mut archive, "reward_weights")?;
 
     let [n_actions, n_states, n_states2] = p_shape[..] else {
-        return Err(FormatError::invalid(path, format!("array P has shape {p_shape:?}, expected [actions, states, states]")));
+        return Err(FormatError::invalid(
+            path,
+            format!("array P has shape {p_shape:?}, expected [actions, states, states]"),
+        ));
     };
     if n_states != n_states2 {
-        return Err(FormatError::invalid(path, format!("array P has shape {p_shape:?}, expected [actions, states, states]")));
+        return Err(FormatError::invalid(
+            path,
+            format!("array P has shape {p_shape:?}, expected [actions, states, states]"),
+        ));
     }
     let [phi_rows, k] = phi_shape[..] else {
-        return Err(FormatError::invalid(path, format!("array phi has shape {phi_shape:?}, expected [states, features]")));
+        return Err(FormatError::invalid(
+            path,
+            format!("array phi has shape {phi_shape:?}, expected [states, features]"),
+        ));
     };
     if d_shape.len() != 1 {
         return Err(FormatError::invalid(path, format!("array initial has shape {d_shape:?}, expected [states]")));
@@ -245,14 +258,20 @@ fn read_npz<R: Read + Seek>(path: &Path, reader: R) -> Result<MdpFile> {
         e => FormatError::invalid(path, e),
     })?;
     if phi_rows != n_states {
-        return Err(FormatError::invalid(path, format!("phi has {phi_rows} rows, expected {n_states} (one per state)")));
+        return Err(FormatError::invalid(
+            path,
+            format!("phi has {phi_rows} rows, expected {n_states} (one per state)"),
+        ));
     }
     let features = Features::state(n_states, k, phi).map_err(|e| FormatError::invalid(path, e))?;
     let reward_weights = match weights {
         None => None,
         Some((shape, w)) if shape.len() == 1 => Some(check_weights(path, "reward_weights", w, k)?),
         Some((shape, _)) => {
-            return Err(FormatError::invalid(path, format!("array reward_weights has shape {shape:?}, expected [features]")));
+            return Err(FormatError::invalid(
+                path,
+                format!("array reward_weights has shape {shape:?}, expected [features]"),
+            ));
         }
     };
     Ok(MdpFile { mdp, features, reward_weights })
@@ -287,7 +306,9 @@ fn npz_array<R: Read + Seek>(
         (TypeChar::Float, 4) => file.into_vec::<f32>().map_err(|e| bad(&e))?.into_iter().map(f64::from).collect(),
         (TypeChar::Int, 8) => file.into_vec::<i64>().map_err(|e| bad(&e))?.into_iter().map(|x| x as f64).collect(),
         (TypeChar::Int, 4) => file.into_vec::<i32>().map_err(|e| bad(&e))?.into_iter().map(f64::from).collect(),
-        (TypeChar::Bool, 1) => file.into_vec::<bool>().map_err(|e| bad(&e))?.into_iter().map(|b| f64::from(u8::from(b))).collect(),
+        (TypeChar::Bool, 1) => {
+            file.into_vec::<bool>().map_err(|e| bad(&e))?.into_iter().map(|b| f64::from(u8::from(b))).collect()
+        }
         _ => return Err(bad(&format!("dtype {ts} is not supported (use float64)"))),
     };
     if values.len() != n {
@@ -370,7 +391,11 @@ pub fn mdp_json_bytes(json: &MdpJson) -> Vec<u8> {
 
 /// Shortest round-trip decimal, with integers written without a fraction.
 fn compact(x: f64) -> String {
-    if x.fract() == 0.0 && x.abs() < 1e15 { format!("{}", x as i64) } else { serde_json::to_string(&x).expect("finite") }
+    if x.fract() == 0.0 && x.abs() < 1e15 {
+        format!("{}", x as i64)
+    } else {
+        serde_json::to_string(&x).expect("finite")
+    }
 }
 
 // ---------------------------------------------------------------------------------
@@ -378,6 +403,7 @@ fn compact(x: f64) -> String {
 
 /// The demonstrations file: `{"trajectories": [{"states": [..], "actions": [..]}, ..]}`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DemosJson {
     /// The trajectories.
     pub trajectories: Vec<TrajectoryJson>,
@@ -397,8 +423,10 @@ pub struct TrajectoryJson {
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
-/// Reads and checks demonstrations against an MDP's sizes.
-pub fn read_demos(path: &Path, n_states: usize, n_actions: usize) -> Result<Vec<Trajectory>> {
+/// Reads and checks demonstrations against an MDP's sizes. A trajectory may carry
+/// per-step feature vectors under `features` (as `apprentice highway drive` records);
+/// when present, each must have `n_features` entries.
+pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: usize) -> Result<Vec<Trajectory>> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::Io { path: path.to_owned(), source })?;
     if bytes.is_empty() {
         return Err(FormatError::invalid(path, "file is empty"));
@@ -406,6 +434,17 @@ pub fn read_demos(path: &Path, n_states: usize, n_actions: usize) -> Result<Vec<
     let demos: DemosJson = parse_json(path, &bytes)?;
     if demos.trajectories.is_empty() {
         return Err(FormatError::invalid(path, "demonstrations hold no trajectory"));
+    }
+    for (i, t) in demos.trajectories.iter().enumerate() {
+        let rows = t.extra.get("features").and_then(serde_json::Value::as_array).map_or(&[][..], Vec::as_slice);
+        if let Some((step, row)) = rows.iter().enumerate().find(|(_, r)| r.as_array().map(Vec::len) != Some(n_features))
+        {
+            let got = row.as_array().map_or_else(|| "not an array".to_owned(), |r| format!("{} values", r.len()));
+            return Err(FormatError::invalid(
+                path,
+                format!("trajectory {i}, step {step}: features has {got}, expected {n_features} (the mdp's k)"),
+            ));
+        }
     }
     let trajectories: Vec<Trajectory> =
         demos.trajectories.into_iter().map(|t| Trajectory { states: t.states, actions: t.actions }).collect();
@@ -424,4 +463,3 @@ pub fn demos_to_json(trajectories: &[Trajectory]) -> DemosJson {
             .collect(),
     }
 }
-

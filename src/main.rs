@@ -11,7 +11,11 @@ use clap::{Args, Parser, Subcommand};
 use solvers::Planner;
 
 #[derive(Debug, Parser)]
-#[command(name = "apprentice", version, about = "Apprenticeship learning via inverse reinforcement learning (Abbeel & Ng, 2004)")]
+#[command(
+    name = "apprentice",
+    version,
+    about = "Apprenticeship learning via inverse reinforcement learning (Abbeel & Ng, 2004)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -25,6 +29,46 @@ enum Command {
     Gridworld(GridworldArgs),
     /// Demonstrations of the optimal policy for R = w . phi (the expert of Sec. 5.1).
     Sample(SampleArgs),
+    /// Apprenticeship learning (Sec. 3): max-margin or projection, from demonstrations
+    /// or an exact expert.
+    Learn(LearnArgs),
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    /// Sec. 3.1: the projection method (no QP).
+    Projection,
+    /// Sec. 3, Eq. 10-12: the max-margin method (a second-order cone program).
+    MaxMargin,
+}
+
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("expert").required(true).args(["demos", "exact_expert"])))]
+struct LearnArgs {
+    /// MDP file (JSON or .npz).
+    #[arg(long)]
+    mdp: PathBuf,
+    /// Demonstrations file: mu_E is their empirical feature expectations (Eq. 5).
+    #[arg(long)]
+    demos: Option<PathBuf>,
+    /// The expert is the optimal policy for the file's reward_weights, and mu_E is exact (Eq. 4).
+    #[arg(long)]
+    exact_expert: bool,
+    /// Which version of step 2.
+    #[arg(long, value_enum, default_value_t = MethodArg::Projection)]
+    method: MethodArg,
+    /// Stop when t <= epsilon (unscaled feature expectations); 0 runs all iterations.
+    #[arg(long, default_value_t = irl::Config::default().epsilon, allow_negative_numbers = true)]
+    epsilon: f64,
+    /// Most planner calls.
+    #[arg(long, default_value_t = irl::Config::default().max_iterations)]
+    max_iterations: usize,
+    /// Seed of the random initial policy pi^(0).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print exactly one JSON object with the whole run on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -72,10 +116,10 @@ struct GridworldArgs {
     #[arg(long, default_value_t = 16)]
     macrocell: usize,
     /// Probability that an action fails and a uniformly random compass move happens.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     slip: f64,
     /// Discount factor.
-    #[arg(long, default_value_t = 0.99)]
+    #[arg(long, default_value_t = 0.99, allow_negative_numbers = true)]
     discount: f64,
     /// Seed of the true weights.
     #[arg(long, default_value_t = 0)]
@@ -111,8 +155,9 @@ fn main() -> ExitCode {
         Err(e) => {
             // clap's message without its usage block, on one line
             let rendered = e.render().to_string();
-            let first = rendered.lines().next().unwrap_or("invalid arguments");
-            eprintln!("{}; see --help", first.trim_end());
+            let message = rendered.split("\n\n").next().unwrap_or("error: invalid arguments");
+            let joined: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+            eprintln!("{}; see --help", joined.join(" "));
             return ExitCode::from(2);
         }
     };
@@ -120,6 +165,7 @@ fn main() -> ExitCode {
         Command::Solve(args) => solve(&args),
         Command::Gridworld(args) => gridworld(&args),
         Command::Sample(args) => sample(&args),
+        Command::Learn(args) => learn(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -239,4 +285,101 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
     write_atomically(&args.out, &bytes).map_err(|e| input(format!("{}: {e}", args.out.display())))?;
     eprintln!("wrote {} trajectories of {horizon} steps to {}", trajectories.len(), args.out.display());
     Ok(())
+}
+
+fn learn(args: &LearnArgs) -> Result<(), Failure> {
+    if !(args.epsilon.is_finite() && args.epsilon >= 0.0) {
+        return Err(input(format!("--epsilon {} is invalid: expected a finite non-negative number", args.epsilon)));
+    }
+    let started = std::time::Instant::now();
+    let file = format::read_mdp(&args.mdp)?;
+    let (mdp, features) = (&file.mdp, &file.features);
+    let k = features.n_features();
+    let mu_expert = match &args.demos {
+        Some(path) => {
+            let trajectories = format::read_demos(path, mdp.n_states(), mdp.n_actions(), k)?;
+            irl::mu_expert_empirical(mdp, features, &trajectories).map_err(input)?
+        }
+        None => {
+            let w = weights(&file, &args.mdp, None)?;
+            let plan = optimal_plan(mdp, &features.reward(&w).map_err(input)?)?;
+            irl::mu_expert_exact(mdp, features, &plan.policy).map_err(internal)?
+        }
+    };
+    let config = irl::Config {
+        method: match args.method {
+            MethodArg::Projection => irl::Method::Projection,
+            MethodArg::MaxMargin => irl::Method::MaxMargin,
+        },
+        epsilon: args.epsilon,
+        max_iterations: args.max_iterations,
+        seed: args.seed,
+    };
+    let planner = solvers::ValueIteration::default();
+    let scale = 1.0 - mdp.gamma();
+    let quiet = args.json;
+    let mut index = 0;
+    let mut on_iteration = |it: &irl::Iteration| {
+        index += 1;
+        if !quiet {
+            eprintln!(
+                "policy {:>3}: t = {:.6e}  (1 - gamma) t = {:.6e}  elapsed {:.2} s",
+                index - 1,
+                it.t,
+                scale * it.t,
+                started.elapsed().as_secs_f64()
+            );
+        }
+    };
+    let outcome = irl::apprenticeship_observed(mdp, features, &mu_expert, &planner, &config, &mut on_iteration)
+        .map_err(internal)?;
+    let mixture = outcome.mixture().map_err(internal)?;
+    let method = match args.method {
+        MethodArg::Projection => "projection",
+        MethodArg::MaxMargin => "max-margin",
+    };
+    if args.json {
+        let policies: Vec<serde_json::Value> = outcome.iterations.iter().map(|it| policy_json(&it.policy)).collect();
+        let iterations: Vec<serde_json::Value> =
+            outcome.iterations.iter().map(|it| serde_json::json!({ "t": it.t, "w": it.w, "mu": it.mu })).collect();
+        let out = serde_json::json!({
+            "method": method,
+            "converged": outcome.converged(),
+            "iterations": iterations,
+            "expert_feature_expectations": mu_expert,
+            "policies": policies,
+            "mixture": { "weights": mixture.weights, "feature_expectations": mixture.point },
+            "distance": mixture.distance,
+        });
+        print(format!("{out}\n").as_bytes())
+    } else {
+        let n = outcome.iterations.len();
+        let used = mixture.weights.iter().filter(|w| **w > 0.0).count();
+        let summary = format!(
+            "{method}: {:?} after {} planner calls in {:.2} s\n\
+             final t = {:.6e} ((1 - gamma) t = {:.6e})\n\
+             mixture of {used} of {n} policies at distance {:.6e} ((1 - gamma) distance = {:.6e}) from mu_E\n",
+            outcome.termination,
+            n - 1,
+            started.elapsed().as_secs_f64(),
+            outcome.final_t(),
+            scale * outcome.final_t(),
+            mixture.distance,
+            scale * mixture.distance,
+        );
+        print(summary.as_bytes())
+    }
+}
+
+/// A policy as JSON: action indices if deterministic, else one probability row per state.
+fn policy_json(policy: &mdp_core::Policy) -> serde_json::Value {
+    match policy.as_deterministic() {
+        Some(actions) => serde_json::json!(actions),
+        None => {
+            let rows: Vec<Vec<f64>> = (0..policy.n_states())
+                .map(|s| (0..policy.n_actions()).map(|a| policy.probability(s, a)).collect())
+                .collect();
+            serde_json::json!(rows)
+        }
+    }
 }

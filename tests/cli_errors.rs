@@ -115,7 +115,9 @@ fn bad_features_and_weights() {
     check_mdp(file.clone(), &["no reward_weights", "--weights"]);
     let dir = scratch();
     let mdp = write(dir.path(), "mdp.json", &file.to_string());
-    for (text, needle) in [("[1]", "weights has 1 values, expected 2"), ("", "empty"), ("{\"w\": 1}", "expected a json array")] {
+    for (text, needle) in
+        [("[1]", "weights has 1 values, expected 2"), ("", "empty"), ("{\"w\": 1}", "expected a json array")]
+    {
         let w = write(dir.path(), "w.json", text);
         check_input_error(&["solve", "--mdp", &mdp, "--weights", &w], &["w.json", needle]);
     }
@@ -156,11 +158,16 @@ fn bad_gridworld_flags_write_nothing_and_keep_what_was_there() {
     check_input_error(&["gridworld", "--size", "0", "--out", out], &["size"]);
     check_input_error(&["gridworld", "--size", "8", "--macrocell", "8", "--out", out], &["macrocell"]);
     check_input_error(&["gridworld", "--discount", "1", "--out", out], &["gamma = 1"]);
+    check_input_error(&["gridworld", "--slip", "-0.1", "--out", out], &["slip = -0.1 is invalid"]);
     check_input_error(&["gridworld", "--size", "abc"], &["invalid value 'abc'"]);
     assert_eq!(std::fs::read_to_string(out).unwrap(), "precious");
     let missing_dir = dir.path().join("no/such/dir/grid.json");
-    check_input_error(&["gridworld", "--size", "8", "--macrocell", "4", "--out", missing_dir.to_str().unwrap()], &["grid.json"]);
-    let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    check_input_error(
+        &["gridworld", "--size", "8", "--macrocell", "4", "--out", missing_dir.to_str().unwrap()],
+        &["grid.json"],
+    );
+    let names: Vec<String> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     assert_eq!(names, ["grid.json"], "no temporary or partial file is left");
     let _ = random_mdp;
 }

@@ -59,6 +59,8 @@ fn crates_depend_only_downwards() {
 
 #[test]
 fn the_parser_reads_dependency_sections() {
-    let deps = normal_dependencies("[package]\nname = \"x\"\n[dependencies]\na.workspace = true\nb = \"1\"\n[dev-dependencies]\nc = \"1\"\n");
+    let deps = normal_dependencies(
+        "[package]\nname = \"x\"\n[dependencies]\na.workspace = true\nb = \"1\"\n[dev-dependencies]\nc = \"1\"\n",
+    );
     assert_eq!(deps, ["a", "b"]);
 }

@@ -92,7 +92,8 @@ pub fn dense(file: &Value, weights: &[f64]) -> DenseMdp {
     let mut p = vec![vec![vec![0.0; n]; m]; n];
     for row in file["transitions"].as_array().unwrap() {
         let row = row.as_array().unwrap();
-        let (s, a, next) = (row[0].as_u64().unwrap() as usize, row[1].as_u64().unwrap() as usize, row[2].as_u64().unwrap() as usize);
+        let (s, a, next) =
+            (row[0].as_u64().unwrap() as usize, row[1].as_u64().unwrap() as usize, row[2].as_u64().unwrap() as usize);
         p[s][a][next] += row[3].as_f64().unwrap();
     }
     let r = file["features"]
@@ -169,4 +170,62 @@ pub fn relative_error(x: &[f64], y: &[f64]) -> f64 {
     assert_eq!(x.len(), y.len());
     let scale = y.iter().fold(1.0f64, |m, v| m.max(v.abs()));
     x.iter().zip(y).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale
+}
+
+/// Solves the dense system `a x = b` by Gaussian elimination with partial pivoting.
+pub fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
+    let n = b.len();
+    for col in 0..n {
+        let pivot = (col..n).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap();
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        let (top, bottom) = a.split_at_mut(col + 1);
+        let pivot_row = &top[col];
+        for (offset, row) in bottom.iter_mut().enumerate() {
+            let f = row[col] / pivot_row[col];
+            if f != 0.0 {
+                row.iter_mut().zip(pivot_row).skip(col).for_each(|(x, p)| *x -= f * p);
+                b[col + 1 + offset] -= f * b[col];
+            }
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|c| a[row][c] * x[c]).sum();
+        x[row] = (b[row] - s) / a[row][row];
+    }
+    x
+}
+
+/// Exact feature expectations of a deterministic policy, by a dense solve of
+/// `(I - gamma P_pi^T) d = D` and `mu = Phi^T d` (Eq. 4), independent of mdp-core.
+pub fn dense_feature_expectations(file: &Value, policy: &[usize]) -> Vec<f64> {
+    let k = file["features"][0].as_array().unwrap().len();
+    let mdp = dense(file, &vec![0.0; k]);
+    let n = mdp.initial.len();
+    let mut a = vec![vec![0.0; n]; n];
+    for (s, &act) in policy.iter().enumerate() {
+        a[s][s] += 1.0;
+        for (next, &p) in mdp.p[s][act].iter().enumerate() {
+            a[next][s] -= mdp.gamma * p;
+        }
+    }
+    let d = dense_solve(a, mdp.initial.clone());
+    let phi = file["features"].as_array().unwrap();
+    (0..k).map(|j| (0..n).map(|s| d[s] * phi[s][j].as_f64().unwrap()).sum()).collect()
+}
+
+/// A JSON array of numbers as a vector.
+pub fn floats(v: &Value) -> Vec<f64> {
+    v.as_array().expect("an array").iter().map(|x| x.as_f64().expect("a number")).collect()
+}
+
+/// A JSON array of integers as a vector.
+pub fn indices(v: &Value) -> Vec<usize> {
+    v.as_array().expect("an array").iter().map(|x| x.as_u64().expect("an integer") as usize).collect()
+}
+
+/// `||x - y||_2`.
+pub fn distance(x: &[f64], y: &[f64]) -> f64 {
+    x.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()
 }

@@ -1,0 +1,225 @@
+//! `apprentice sample` and `apprentice learn` run as a user would; every number of the
+//! JSON output is recomputed here independently (dense linear algebra, Eq. 4 and 5).
+
+mod common;
+
+use common::{
+    check_input_error, dense_feature_expectations, distance, floats, indices, random_mdp, run_ok, scratch, write,
+};
+use serde_json::{Value, json};
+
+/// Relative agreement asked of feature expectations recomputed here.
+const MU_TOLERANCE: f64 = 1e-9;
+
+struct Run {
+    file: Value,
+    out: Value,
+}
+
+fn learn(file: &Value, extra: &[&str]) -> Run {
+    let dir = scratch();
+    let path = write(dir.path(), "mdp.json", &file.to_string());
+    let mut args = vec!["learn", "--mdp", &path, "--json"];
+    args.extend(extra);
+    let out: Value = serde_json::from_str(&run_ok(&args)).expect("one json object");
+    Run { file: file.clone(), out }
+}
+
+#[track_caller]
+fn check_output(run: &Run, method: &str, epsilon: f64) {
+    let out = &run.out;
+    let mut keys: Vec<&str> = out.as_object().unwrap().keys().map(String::as_str).collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        ["converged", "distance", "expert_feature_expectations", "iterations", "method", "mixture", "policies"]
+    );
+    assert_eq!(out["method"], method);
+    let k = run.file["features"][0].as_array().unwrap().len();
+    let n = run.file["states"].as_u64().unwrap() as usize;
+    let mu_e = floats(&out["expert_feature_expectations"]);
+    assert_eq!(mu_e.len(), k);
+    let iterations = out["iterations"].as_array().unwrap();
+    let policies = out["policies"].as_array().unwrap();
+    assert_eq!(iterations.len(), policies.len(), "one iteration entry per policy");
+    let scale = mu_e.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+    let mut mus = Vec::new();
+    for (i, (it, policy)) in iterations.iter().zip(policies).enumerate() {
+        let mut it_keys: Vec<&str> = it.as_object().unwrap().keys().map(String::as_str).collect();
+        it_keys.sort_unstable();
+        assert_eq!(it_keys, ["mu", "t", "w"]);
+        assert_eq!(floats(&it["w"]).len(), k);
+        let policy = indices(policy);
+        assert_eq!(policy.len(), n);
+        let mu = floats(&it["mu"]);
+        let oracle = dense_feature_expectations(&run.file, &policy);
+        assert!(distance(&mu, &oracle) <= MU_TOLERANCE * scale, "mu of policy {i} differs from the dense oracle");
+        if i > 0 {
+            let (t, t_before) = (it["t"].as_f64().unwrap(), iterations[i - 1]["t"].as_f64().unwrap());
+            assert!(t <= t_before * (1.0 + 1e-9), "t increased at {i}: {t_before} -> {t}");
+        }
+        mus.push(mu);
+    }
+    // Entry 0: the random pi^(0), at distance ||mu_E - mu^(0)||.
+    assert!((iterations[0]["t"].as_f64().unwrap() - distance(&mu_e, &mus[0])).abs() <= 1e-9 * scale);
+    // The mixture: weights on the simplex, aligned with policies, reproducing its point.
+    let lambda = floats(&out["mixture"]["weights"]);
+    assert_eq!(lambda.len(), policies.len());
+    assert!(lambda.iter().all(|&l| l >= 0.0));
+    assert!((lambda.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    assert!(lambda.iter().filter(|&&l| l > 0.0).count() <= k + 1, "Caratheodory: at most k + 1 policies");
+    let point: Vec<f64> = (0..k).map(|j| lambda.iter().zip(&mus).map(|(l, m)| l * m[j]).sum()).collect();
+    let reported = floats(&out["mixture"]["feature_expectations"]);
+    assert!(distance(&point, &reported) <= MU_TOLERANCE * scale);
+    let d = out["distance"].as_f64().unwrap();
+    assert!((d - distance(&mu_e, &point)).abs() <= MU_TOLERANCE * scale);
+    // The closest point of the hull is at least as close as the method's own point.
+    let last_t = iterations.last().unwrap()["t"].as_f64().unwrap();
+    assert!(d <= last_t * (1.0 + 1e-6) + 1e-9 * scale, "mixture distance {d} above the last t {last_t}");
+    if out["converged"].as_bool().unwrap() {
+        assert!(last_t <= epsilon);
+        assert!(d <= epsilon * (1.0 + 1e-6));
+    }
+}
+
+#[test]
+fn both_methods_on_random_mdps_with_an_exact_expert() {
+    for seed in 0..4 {
+        let file = random_mdp(seed, 25, 3, 3, 0.9);
+        for method in ["projection", "max-margin"] {
+            let run =
+                learn(&file, &["--exact-expert", "--method", method, "--epsilon", "0.01", "--max-iterations", "60"]);
+            check_output(&run, method, 0.01);
+            // The exact expert: mu of the optimal policy from `solve`.
+            let dir = scratch();
+            let path = write(dir.path(), "mdp.json", &file.to_string());
+            let solved: Value = serde_json::from_str(&run_ok(&["solve", "--mdp", &path, "--json"])).unwrap();
+            let mu_star = dense_feature_expectations(&file, &indices(&solved["policy"]));
+            assert!(distance(&floats(&run.out["expert_feature_expectations"]), &mu_star) < 1e-9 * 10.0);
+        }
+    }
+}
+
+#[test]
+fn gridworld_with_sampled_demonstrations() {
+    let dir = scratch();
+    let grid = dir.path().join("grid.json");
+    let demos = dir.path().join("demos.json");
+    let (grid, demos) = (grid.to_str().unwrap(), demos.to_str().unwrap());
+    run_ok(&["gridworld", "--size", "8", "--macrocell", "4", "--seed", "2", "--out", grid]);
+    run_ok(&["sample", "--mdp", grid, "--trajectories", "20", "--horizon", "50", "--seed", "9", "--out", demos]);
+    let file: Value = serde_json::from_slice(&std::fs::read(grid).unwrap()).unwrap();
+    let demos_json: Value = serde_json::from_slice(&std::fs::read(demos).unwrap()).unwrap();
+    let trajectories = demos_json["trajectories"].as_array().unwrap();
+    assert_eq!(trajectories.len(), 20);
+    // The demonstrator is the optimal policy: every action is the one `solve` gives.
+    let solved: Value = serde_json::from_str(&run_ok(&["solve", "--mdp", grid, "--json"])).unwrap();
+    let optimal = indices(&solved["policy"]);
+    for t in trajectories {
+        let (states, actions) = (indices(&t["states"]), indices(&t["actions"]));
+        assert_eq!((states.len(), actions.len()), (50, 50));
+        assert!(states.iter().zip(&actions).all(|(&s, &a)| optimal[s] == a));
+    }
+    for method in ["projection", "max-margin"] {
+        let out: Value = serde_json::from_str(&run_ok(&[
+            "learn",
+            "--mdp",
+            grid,
+            "--demos",
+            demos,
+            "--method",
+            method,
+            "--max-iterations",
+            "15",
+            "--json",
+        ]))
+        .unwrap();
+        let run = Run { file: file.clone(), out };
+        check_output(&run, method, 0.1);
+        // Eq. 5, recomputed from the file: (1/m) sum_i sum_t gamma^t phi(s_t).
+        let gamma = file["discount"].as_f64().unwrap();
+        let phi = file["features"].as_array().unwrap();
+        let mut mu_hat = vec![0.0; 4];
+        for t in trajectories {
+            for (step, s) in indices(&t["states"]).into_iter().enumerate() {
+                for (j, m) in mu_hat.iter_mut().enumerate() {
+                    *m += gamma.powi(step as i32) * phi[s][j].as_f64().unwrap() / 20.0;
+                }
+            }
+        }
+        assert!(distance(&floats(&run.out["expert_feature_expectations"]), &mu_hat) < 1e-9);
+    }
+}
+
+#[test]
+fn sampling_is_seeded() {
+    let dir = scratch();
+    let path = write(dir.path(), "mdp.json", &random_mdp(5, 10, 2, 2, 0.9).to_string());
+    let read = |seed: &str, name: &str| {
+        let out = dir.path().join(name);
+        run_ok(&["sample", "--mdp", &path, "--trajectories", "5", "--seed", seed, "--out", out.to_str().unwrap()]);
+        std::fs::read(out).unwrap()
+    };
+    assert_eq!(read("1", "a.json"), read("1", "b.json"));
+    assert_ne!(read("1", "a.json"), read("2", "c.json"));
+}
+
+#[test]
+fn epsilon_zero_runs_every_iteration() {
+    let run = learn(&random_mdp(8, 12, 2, 2, 0.9), &["--exact-expert", "--epsilon", "0", "--max-iterations", "5"]);
+    let n = run.out["iterations"].as_array().unwrap().len();
+    // 1 + 5 policies, unless the planner found nothing better before (NoImprovement).
+    assert!(n <= 6);
+    check_output(&run, "projection", 0.0);
+}
+
+#[test]
+fn readable_progress_without_json() {
+    let dir = scratch();
+    let path = write(dir.path(), "mdp.json", &random_mdp(3, 10, 2, 2, 0.9).to_string());
+    let out = common::run(&["learn", "--mdp", &path, "--exact-expert", "--max-iterations", "3", "--epsilon", "0"]);
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.lines().filter(|l| l.starts_with("policy")).count() >= 2, "{stderr}");
+    assert!(stderr.contains("elapsed"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("distance"));
+}
+
+#[test]
+fn bad_demonstrations_and_flags() {
+    let dir = scratch();
+    let file = random_mdp(1, 6, 2, 2, 0.9);
+    let mdp = write(dir.path(), "mdp.json", &file.to_string());
+    let check = |demos: Value, needles: &[&str]| {
+        let path = write(dir.path(), "demos.json", &demos.to_string());
+        check_input_error(&["learn", "--mdp", &mdp, "--demos", &path], needles);
+    };
+    check(
+        json!({"trajectories": [{"states": [0, 6]}]}),
+        &["trajectory 0, step 1: state 6 is out of range (there are 6 states)"],
+    );
+    check(
+        json!({"trajectories": [{"states": [0, 1], "actions": [0, 2]}]}),
+        &["trajectory 0, step 1: action 2 is out of range"],
+    );
+    check(json!({"trajectories": [{"states": [0, 1], "actions": [0]}]}), &["trajectory 0 has 1 actions for 2 states"]);
+    check(json!({"trajectories": []}), &["no trajectory"]);
+    check(json!({"trajectories": [{"states": [1]}, {"states": []}]}), &["trajectory 1 is empty"]);
+    check(
+        json!({"trajectories": [{"states": [1, 2], "features": [[0, 1], [0, 1, 1]]}]}),
+        &["trajectory 0, step 1: features has 3 values, expected 2"],
+    );
+    check(json!({"trajectories": [{"states": [-1]}]}), &["trajectories[0].states[0]"]);
+    check(json!({"trajectory": []}), &["unknown field", "trajectory"]);
+    let empty = write(dir.path(), "empty.json", "");
+    check_input_error(&["learn", "--mdp", &mdp, "--demos", &empty], &["empty.json", "empty"]);
+    check_input_error(&["learn", "--mdp", &mdp], &["--demos", "--exact-expert"]);
+    check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--demos", &empty], &["cannot be used with"]);
+    check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "-1"], &["--epsilon -1"]);
+    check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--method", "svm"], &["invalid value 'svm'"]);
+    let mut no_weights = file.clone();
+    no_weights.as_object_mut().unwrap().remove("reward_weights");
+    let path = write(dir.path(), "nw.json", &no_weights.to_string());
+    check_input_error(&["learn", "--mdp", &path, "--exact-expert"], &["no reward_weights"]);
+    check_input_error(&["sample", "--mdp", &mdp, "--trajectories", "0", "--out", "x.json"], &["--trajectories"]);
+}
