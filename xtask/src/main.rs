@@ -1,1 +1,58 @@
-fn main() {}
+//! `cargo xtask`: the project's automation (see `cargo xtask --help`).
+//!
+//! - `reproduce-figures`: the paper's Figures 3 and 4 from nothing (JSON Lines of
+//!   finished runs, CSV tables, SVG and PNG plots).
+//! - `bench`: the criterion benchmarks of the planners.
+
+mod figures;
+mod plot;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", about = "apprentice project automation")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Regenerates Figures 3 and 4 of the paper into DIR (default docs/figures).
+    ReproduceFigures(figures::Args),
+    /// Runs the criterion benchmarks of the planners (crates/solvers/benches).
+    Bench,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::ReproduceFigures(args) => figures::reproduce(&args),
+        Command::Bench => bench(),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn bench() -> Result<(), String> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = std::process::Command::new(cargo)
+        .args(["bench", "-p", "solvers"])
+        .current_dir(workspace_root())
+        .status()
+        .map_err(|e| format!("running cargo bench: {e}"))?;
+    if status.success() { Ok(()) } else { Err(format!("cargo bench failed ({status})")) }
+}
+
+/// The workspace root (the parent of this crate).
+fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_owned()
+}

@@ -1,0 +1,274 @@
+//! Figure 4: performance against the number `m` of sampled expert trajectories
+//! (Sec. 5.1, footnotes 8-9).
+//!
+//! For each of `instances` gridworlds (true weights from [`run_seed`]`(seed, i)`), the
+//! expert is the optimal policy for `w*`. It is sampled for `max(m_values)`
+//! trajectories of `horizon` steps from one seeded RNG, and the estimate for `m` uses
+//! the first `m` of them, so the curves of one instance are nested samples. For each
+//! `m` the performance `(1 - gamma) w* . mu(pi)` (exact, Eq. 4) is recorded for:
+//!
+//! - `expert`: the expert itself (independent of `m`);
+//! - `irl-all-features`: the projection method on all 64 macrocell features, from
+//!   `mu_hat_E` (Eq. 5); the performance of the best policy of the returned set under
+//!   `w*` (the paper's measure); the mixture's is recorded too (`-mixture`);
+//! - `irl-nonzero-features`: the same on only the features whose `w*` is non-zero
+//!   (footnote 8);
+//! - `mimic`, `parameterized-stochastic`, `parameterized-majority`: the baselines of
+//!   Sec. 5.1, from the same `m` trajectories, with macrocells as regions.
+
+use envs_gridworld::{Gridworld, GridworldConfig};
+use irl::Method;
+use mdp_core::{Features, TabularMdp, Trajectory, dot};
+use rand::SeedableRng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::{ExperimentError, Result, expert_plan, mean_stderr, run_seed};
+
+/// The curve names, in the order of [`Fig4Point::values`].
+pub const METHODS: [&str; 8] = [
+    "expert",
+    "irl-all-features",
+    "irl-nonzero-features",
+    "mimic",
+    "parameterized-stochastic",
+    "parameterized-majority",
+    "irl-all-features-mixture",
+    "irl-nonzero-features-mixture",
+];
+
+/// The parameters of Figure 4.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fig4Config {
+    /// Grid cells per side (128).
+    pub size: usize,
+    /// Macrocell side (16).
+    pub macrocell: usize,
+    /// Instances of `w*` (20).
+    pub instances: usize,
+    /// Numbers of trajectories, increasing.
+    pub m_values: Vec<usize>,
+    /// Steps per trajectory.
+    pub horizon: usize,
+    /// Stop the IRL loop when `(1 - gamma) t <= scaled_epsilon`.
+    pub scaled_epsilon: f64,
+    /// Most planner calls per IRL run.
+    pub iterations: usize,
+    /// Base seed.
+    pub seed: u64,
+}
+
+/// `ceil(log_gamma 0.01)`: footnote 4's horizon for a truncation error of at most 0.01
+/// in `(1 - gamma) mu`; 459 at `gamma = 0.99`.
+pub fn default_horizon(gamma: f64) -> usize {
+    mdp_core::epsilon_horizon(gamma, 0.01 / (1.0 - gamma)).expect("a discount in (0, 1)")
+}
+
+impl Fig4Config {
+    /// The paper's scale: 128x128, 20 instances, m from 1 to 1000 (3 decades).
+    pub fn paper() -> Self {
+        Self {
+            size: 128,
+            macrocell: 16,
+            instances: 20,
+            m_values: vec![1, 2, 5, 10, 20, 50, 100, 200, 500, 1000],
+            horizon: default_horizon(0.99),
+            scaled_epsilon: 1e-3,
+            iterations: 30,
+            seed: 2004,
+        }
+    }
+
+    /// A small version for CI.
+    pub fn quick() -> Self {
+        Self {
+            size: 32,
+            macrocell: 8,
+            instances: 3,
+            m_values: vec![1, 10, 100],
+            horizon: default_horizon(0.99),
+            scaled_epsilon: 1e-3,
+            iterations: 10,
+            seed: 2004,
+        }
+    }
+
+    fn grid(&self) -> GridworldConfig {
+        GridworldConfig { size: self.size, macrocell: self.macrocell, ..GridworldConfig::default() }
+    }
+
+    /// Checks the fields.
+    pub fn validate(&self) -> Result<()> {
+        self.grid().validate()?;
+        let bad = |m: &str| Err(ExperimentError::Config(format!("fig4: {m}")));
+        if self.instances == 0 {
+            return bad("instances must be at least 1");
+        }
+        if self.m_values.is_empty() || self.m_values.contains(&0) || !self.m_values.is_sorted() {
+            return bad("m_values must be positive and increasing");
+        }
+        if self.horizon == 0 {
+            return bad("horizon must be at least 1");
+        }
+        if !(self.scaled_epsilon.is_finite() && self.scaled_epsilon >= 0.0) {
+            return bad("scaled_epsilon must be finite and non-negative");
+        }
+        Ok(())
+    }
+}
+
+/// The performances at one `m`, aligned with [`METHODS`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fig4Point {
+    /// Number of trajectories.
+    pub m: usize,
+    /// `(1 - gamma) w* . mu(pi)` per curve, in the order of [`METHODS`].
+    pub values: Vec<f64>,
+}
+
+/// One instance of Figure 4.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fig4Run {
+    /// Instance index.
+    pub instance: usize,
+    /// Number of non-zero true weights (the dimension of `irl-nonzero-features`).
+    pub nonzero_features: usize,
+    /// One point per `m`.
+    pub points: Vec<Fig4Point>,
+}
+
+/// One point of the figure.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fig4Row {
+    /// A name of [`METHODS`].
+    pub method: &'static str,
+    /// Number of trajectories.
+    pub m: usize,
+    /// Mean performance over the instances.
+    pub mean: f64,
+    /// One standard error.
+    pub stderr: f64,
+    /// Instances averaged.
+    pub instances: usize,
+}
+
+/// Performance of the best policy of an IRL run and of its mixture, under `w*`.
+fn irl_performance(
+    mdp: &TabularMdp,
+    features: &Features,
+    demos: &[Trajectory],
+    true_weights: &[f64],
+    all_mus: impl Fn(&irl::Outcome) -> Result<Vec<Vec<f64>>>,
+    config: &Fig4Config,
+    seed: u64,
+) -> Result<(f64, f64)> {
+    let mu_hat = irl::mu_expert_empirical(mdp, features, demos)?;
+    let scale = 1.0 - mdp.gamma();
+    let irl_config = irl::Config {
+        method: Method::Projection,
+        epsilon: config.scaled_epsilon / scale,
+        max_iterations: config.iterations,
+        seed,
+    };
+    let outcome = irl::apprenticeship(mdp, features, &mu_hat, &solvers::ValueIteration::default(), &irl_config)?;
+    // Values under w* need mu over all 64 features, whatever features the run used.
+    let mus = all_mus(&outcome)?;
+    let best = mus.iter().map(|mu| dot(true_weights, mu)).fold(f64::NEG_INFINITY, f64::max);
+    let mixture = outcome.mixture()?;
+    let mixture_value: f64 = mixture.weights.iter().zip(&mus).map(|(l, mu)| l * dot(true_weights, mu)).sum();
+    Ok((scale * best, scale * mixture_value))
+}
+
+/// Runs instance `instance` of Figure 4.
+pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
+    config.validate()?;
+    let seed = run_seed(config.seed, instance as u64);
+    let world = Gridworld::new(&config.grid(), seed)?;
+    let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
+    let scale = 1.0 - mdp.gamma();
+    let expert = expert_plan(mdp, &features.reward(w_star)?)?;
+    let value = |policy: &mdp_core::Policy| -> Result<f64> {
+        Ok(scale * dot(w_star, &mdp_core::feature_expectations(mdp, features, policy)?))
+    };
+    let expert_value = value(&expert.policy)?;
+    let m_max = *config.m_values.last().expect("validated non-empty");
+    let mut rng = rand::rngs::StdRng::seed_from_u64(run_seed(seed, 1));
+    let demos = mdp_core::sample_trajectories(mdp, &expert.policy, m_max, config.horizon, &mut rng);
+    let nonzero = world.nonzero_features();
+    let reduced = features.select(&nonzero)?;
+    let regions = world.regions();
+    let all_mus = |outcome: &irl::Outcome| -> Result<Vec<Vec<f64>>> {
+        let evaluator = mdp_core::Evaluator::new(mdp)?;
+        outcome
+            .iterations
+            .iter()
+            .map(|it| {
+                let d = evaluator.factorize(&it.policy)?.visitation();
+                Ok(mdp_core::features_from_visitation(features, &it.policy, &d))
+            })
+            .collect()
+    };
+    let mut points = Vec::new();
+    for &m in &config.m_values {
+        let sample = &demos[..m];
+        let (all, all_mixture) = irl_performance(mdp, features, sample, w_star, |o| Ok(o.mus()), config, seed)?;
+        let (nz, nz_mixture) = irl_performance(mdp, &reduced, sample, w_star, all_mus, config, seed)?;
+        let mimic = value(&irl::mimic(sample, mdp.n_states(), mdp.n_actions())?)?;
+        let stochastic = value(&irl::parameterized_stochastic(sample, &regions, mdp.n_actions())?)?;
+        let majority = value(&irl::parameterized_majority(sample, &regions, mdp.n_actions())?)?;
+        points.push(Fig4Point {
+            m,
+            values: vec![expert_value, all, nz, mimic, stochastic, majority, all_mixture, nz_mixture],
+        });
+    }
+    Ok(Fig4Run { instance, nonzero_features: nonzero.len(), points })
+}
+
+/// Runs every instance in parallel, in instance order.
+pub fn run_all(config: &Fig4Config) -> Result<Vec<Fig4Run>> {
+    (0..config.instances).into_par_iter().map(|i| run(config, i)).collect()
+}
+
+/// Mean and standard error per curve and `m`.
+pub fn summarize(config: &Fig4Config, runs: &[Fig4Run]) -> Vec<Fig4Row> {
+    let mut rows = Vec::new();
+    for (index, method) in METHODS.iter().enumerate() {
+        for &m in &config.m_values {
+            let values: Vec<f64> =
+                runs.iter().filter_map(|r| r.points.iter().find(|p| p.m == m).map(|p| p.values[index])).collect();
+            let (mean, stderr) = mean_stderr(&values);
+            rows.push(Fig4Row { method, m, mean, stderr, instances: values.len() });
+        }
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_small_instance_ranks_the_methods_sensibly() {
+        let config = Fig4Config {
+            size: 16,
+            macrocell: 4,
+            instances: 1,
+            m_values: vec![1, 50],
+            horizon: 200,
+            scaled_epsilon: 1e-3,
+            iterations: 15,
+            seed: 3,
+        };
+        let run = run(&config, 0).unwrap();
+        assert_eq!(run.points.len(), 2);
+        let expert = run.points[0].values[0];
+        for point in &run.points {
+            assert_eq!(point.values.len(), METHODS.len());
+            // No policy beats the optimal expert on w*.
+            assert!(point.values.iter().all(|&v| v <= expert + 1e-9), "{point:?}");
+        }
+        // With 50 trajectories, IRL on the non-zero features is close to the expert.
+        let last = &run.points[1].values;
+        assert!(expert - last[2] < 0.1 * expert.abs().max(1e-3), "{last:?}");
+    }
+}

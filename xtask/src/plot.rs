@@ -1,0 +1,184 @@
+//! The figures as SVG and PNG, drawn with plotters and the embedded DejaVu font (no
+//! system font libraries needed).
+
+use std::path::Path;
+use std::sync::Once;
+
+use experiments::fig3::{Fig3Config, Fig3Row};
+use experiments::fig4::{Fig4Config, Fig4Row};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+const SIZE: (u32, u32) = (900, 620);
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // A font the crate ships cannot be invalid; if it were, text would be missing.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+/// One curve: points `(x, mean, stderr)`.
+struct Curve {
+    label: String,
+    color: RGBColor,
+    points: Vec<(f64, f64, f64)>,
+}
+
+const COLORS: [RGBColor; 6] = [
+    RGBColor(0x1f, 0x77, 0xb4),
+    RGBColor(0xd6, 0x27, 0x28),
+    RGBColor(0x2c, 0xa0, 0x2c),
+    RGBColor(0xff, 0x7f, 0x0e),
+    RGBColor(0x94, 0x67, 0xbd),
+    RGBColor(0x8c, 0x56, 0x4b),
+];
+
+struct Axes<'a> {
+    caption: &'a str,
+    x_desc: &'a str,
+    y_desc: &'a str,
+    log_x: bool,
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, axes: &Axes, curves: &[Curve]) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| format!("drawing: {e:?}");
+    root.fill(&WHITE).map_err(e)?;
+    let all = curves.iter().flat_map(|c| c.points.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, m, s) in all {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(m - s);
+        y1 = y1.max(m + s);
+    }
+    let pad = 0.05 * (y1 - y0).max(1e-9);
+    let (y0, y1) = ((y0 - pad).min(0.0).max(if y0 >= 0.0 { 0.0 } else { f64::NEG_INFINITY }), y1 + pad);
+    let mut builder = ChartBuilder::on(root);
+    builder.caption(axes.caption, ("sans-serif", 22)).margin(18).x_label_area_size(48).y_label_area_size(72);
+    macro_rules! finish {
+        ($chart:expr) => {{
+            let mut chart = $chart;
+            chart
+                .configure_mesh()
+                .x_desc(axes.x_desc)
+                .y_desc(axes.y_desc)
+                .label_style(("sans-serif", 15))
+                .axis_desc_style(("sans-serif", 17))
+                .draw()
+                .map_err(e)?;
+            for curve in curves {
+                let color = curve.color;
+                chart
+                    .draw_series(LineSeries::new(curve.points.iter().map(|&(x, m, _)| (x, m)), color.stroke_width(2)))
+                    .map_err(e)?
+                    .label(curve.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2)));
+                chart
+                    .draw_series(
+                        curve
+                            .points
+                            .iter()
+                            .map(|&(x, m, s)| ErrorBar::new_vertical(x, m - s, m, m + s, color.filled(), 6)),
+                    )
+                    .map_err(e)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 15))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(e)?;
+        }};
+    }
+    if axes.log_x {
+        finish!(builder.build_cartesian_2d((x0..x1 * 1.05).log_scale(), y0..y1).map_err(e)?);
+    } else {
+        finish!(builder.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?);
+    }
+    root.present().map_err(e)
+}
+
+/// Writes `DIR/NAME.svg` and `DIR/NAME.png`, each through a temporary file.
+fn write_both(dir: &Path, name: &str, axes: &Axes, curves: &[Curve]) -> Result<(), String> {
+    register_font();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        draw(&root, axes, curves)?;
+    }
+    apprentice::output::write_atomically(&dir.join(format!("{name}.svg")), svg.as_bytes())
+        .map_err(|e| format!("{name}.svg: {e}"))?;
+    let png = dir.join(format!("{name}.png"));
+    let tmp = dir.join(format!(".{name}.tmp-{}.png", std::process::id()));
+    let drawn = {
+        let root = BitMapBackend::new(&tmp, SIZE).into_drawing_area();
+        draw(&root, axes, curves)
+    };
+    let result = drawn.and_then(|()| std::fs::rename(&tmp, &png).map_err(|e| format!("{}: {e}", png.display())));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Figure 3: distance to the expert's feature expectations against iterations.
+pub fn fig3(dir: &Path, rows: &[Fig3Row], config: &Fig3Config) -> Result<(), String> {
+    let curves: Vec<Curve> = ["max-margin", "projection"]
+        .iter()
+        .zip(COLORS)
+        .map(|(&method, color)| Curve {
+            label: method.to_owned(),
+            color,
+            points: rows
+                .iter()
+                .filter(|r| r.method == method)
+                .map(|r| (r.iteration as f64, r.mean, r.stderr))
+                .collect(),
+        })
+        .collect();
+    let caption = format!("Figure 3: {}x{} gridworld, {} runs, mean and 1 s.e.", config.size, config.size, config.runs);
+    let axes = Axes {
+        caption: &caption,
+        x_desc: "Number of iterations",
+        y_desc: "Distance to expert's feature expectations, (1-gamma) ||mu_E - mu||_2",
+        log_x: false,
+    };
+    write_both(dir, "fig3", &axes, &curves)
+}
+
+/// Figure 4: performance against the number of trajectories (log scale).
+pub fn fig4(dir: &Path, rows: &[Fig4Row], config: &Fig4Config) -> Result<(), String> {
+    let shown = [
+        "expert",
+        "irl-all-features",
+        "irl-nonzero-features",
+        "mimic",
+        "parameterized-stochastic",
+        "parameterized-majority",
+    ];
+    let curves: Vec<Curve> = shown
+        .iter()
+        .zip(COLORS)
+        .map(|(&method, color)| Curve {
+            label: method.to_owned(),
+            color,
+            points: rows.iter().filter(|r| r.method == method).map(|r| (r.m as f64, r.mean, r.stderr)).collect(),
+        })
+        .collect();
+    let caption =
+        format!("Figure 4: {}x{} gridworld, {} instances, mean and 1 s.e.", config.size, config.size, config.instances);
+    let axes = Axes {
+        caption: &caption,
+        x_desc: "Number of sampled expert trajectories m (log scale)",
+        y_desc: "Performance, (1-gamma) w* . mu(pi)",
+        log_x: true,
+    };
+    write_both(dir, "fig4", &axes, &curves)
+}
