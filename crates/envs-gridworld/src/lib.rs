@@ -98,7 +98,11 @@ impl GridworldConfig {
             return bad("macrocell", self.macrocell as f64, "expected between 1 and the grid size");
         }
         if self.n_macrocells() < 2 {
-            return bad("macrocell", self.macrocell as f64, "expected at least 2 macrocells (footnote 7 keeps instances with two non-zero weights)");
+            return bad(
+                "macrocell",
+                self.macrocell as f64,
+                "expected at least 2 macrocells (footnote 7 keeps instances with two non-zero weights)",
+            );
         }
         if (self.size as u64).pow(2) > u64::from(u32::MAX) {
             return bad("size", self.size as f64, "expected at most 65535 cells per side");
@@ -150,7 +154,12 @@ impl Gridworld {
         let mdp = build_mdp(config)?;
         let features = build_features(config)?;
         if true_weights.len() != config.n_macrocells() {
-            return Err(MdpError::Length { what: "true weights", got: true_weights.len(), expected: config.n_macrocells() }.into());
+            return Err(MdpError::Length {
+                what: "true weights",
+                got: true_weights.len(),
+                expected: config.n_macrocells(),
+            }
+            .into());
         }
         Ok(Self { config: config.clone(), mdp, features, true_weights })
     }
@@ -282,7 +291,11 @@ mod tests {
 
     #[test]
     fn moves_follow_the_documented_reading() {
-        let world = Gridworld::with_weights(&GridworldConfig { size: 4, macrocell: 2, ..GridworldConfig::default() }, vec![0.25; 4]).unwrap();
+        let world = Gridworld::with_weights(
+            &GridworldConfig { size: 4, macrocell: 2, ..GridworldConfig::default() },
+            vec![0.25; 4],
+        )
+        .unwrap();
         let mdp = world.mdp();
         // Interior cell (1, 1) = state 5: intended move 0.775, each other 0.075.
         assert!((mdp.probability(5, NORTH, 1) - 0.775).abs() < 1e-12);
