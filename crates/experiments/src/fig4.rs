@@ -124,6 +124,8 @@ pub struct Fig4Point {
     pub m: usize,
     /// `(1 - gamma) w* . mu(pi)` per curve, in the order of [`METHODS`].
     pub values: Vec<f64>,
+    /// Planner calls of the two IRL runs (all features, non-zero features).
+    pub planner_calls: [usize; 2],
 }
 
 /// One instance of Figure 4.
@@ -161,7 +163,7 @@ fn irl_performance(
     all_mus: impl Fn(&irl::Outcome) -> Result<Vec<Vec<f64>>>,
     config: &Fig4Config,
     seed: u64,
-) -> Result<(f64, f64)> {
+) -> Result<(f64, f64, usize)> {
     let mu_hat = irl::mu_expert_empirical(mdp, features, demos)?;
     let scale = 1.0 - mdp.gamma();
     let irl_config = irl::Config {
@@ -176,7 +178,7 @@ fn irl_performance(
     let best = mus.iter().map(|mu| dot(true_weights, mu)).fold(f64::NEG_INFINITY, f64::max);
     let mixture = outcome.mixture()?;
     let mixture_value: f64 = mixture.weights.iter().zip(&mus).map(|(l, mu)| l * dot(true_weights, mu)).sum();
-    Ok((scale * best, scale * mixture_value))
+    Ok((scale * best, scale * mixture_value, outcome.iterations.len() - 1))
 }
 
 /// Runs instance `instance` of Figure 4.
@@ -211,14 +213,15 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     let mut points = Vec::new();
     for &m in &config.m_values {
         let sample = &demos[..m];
-        let (all, all_mixture) = irl_performance(mdp, features, sample, w_star, |o| Ok(o.mus()), config, seed)?;
-        let (nz, nz_mixture) = irl_performance(mdp, &reduced, sample, w_star, all_mus, config, seed)?;
+        let (all, all_mixture, all_calls) = irl_performance(mdp, features, sample, w_star, |o| Ok(o.mus()), config, seed)?;
+        let (nz, nz_mixture, nz_calls) = irl_performance(mdp, &reduced, sample, w_star, all_mus, config, seed)?;
         let mimic = value(&irl::mimic(sample, mdp.n_states(), mdp.n_actions())?)?;
         let stochastic = value(&irl::parameterized_stochastic(sample, &regions, mdp.n_actions())?)?;
         let majority = value(&irl::parameterized_majority(sample, &regions, mdp.n_actions())?)?;
         points.push(Fig4Point {
             m,
             values: vec![expert_value, all, nz, mimic, stochastic, majority, all_mixture, nz_mixture],
+            planner_calls: [all_calls, nz_calls],
         });
     }
     Ok(Fig4Run { instance, nonzero_features: nonzero.len(), points })
