@@ -86,16 +86,11 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
     if args.only.is_none_or(|o| o == Only::Fig3) {
         let t = Instant::now();
         let config = if args.quick { Fig3Config::quick() } else { Fig3Config::paper() };
-        let runs = run_missing("fig3", &config, config.runs, args.shard, &store, |i| {
-            fig3::run(&config, i).map_err(|e| e.to_string())
-        })?;
+        let runs = run_missing("fig3", &config, config.runs, args.shard, &store, |i| fig3::run(&config, i))?;
         if let Some(runs) = complete::<Fig3Run>(runs, config.runs, "fig3") {
             let rows = fig3::summarize(&config, &runs);
-            let mut csv = String::from("method,iteration,mean,stderr,runs\n");
-            for r in &rows {
-                csv.push_str(&format!("{},{},{},{},{}\n", r.method, r.iteration, r.mean, r.stderr, r.runs));
-            }
-            write(&out.join("fig3.csv"), csv.as_bytes())?;
+            let lines = rows.iter().map(|r| format!("{},{},{},{},{}", r.method, r.iteration, r.mean, r.stderr, r.runs));
+            write_table(&out, "fig3", "method,iteration,mean,stderr,runs", lines)?;
             plot::fig3(&out, &rows, &config)?;
             eprintln!("fig3: wrote fig3.csv, fig3.svg, fig3.png in {}", out.display());
         }
@@ -104,16 +99,11 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
     if args.only.is_none_or(|o| o == Only::Fig4) {
         let t = Instant::now();
         let config = if args.quick { Fig4Config::quick() } else { Fig4Config::paper() };
-        let runs = run_missing("fig4", &config, config.instances, args.shard, &store, |i| {
-            fig4::run(&config, i).map_err(|e| e.to_string())
-        })?;
+        let runs = run_missing("fig4", &config, config.instances, args.shard, &store, |i| fig4::run(&config, i))?;
         if let Some(runs) = complete::<Fig4Run>(runs, config.instances, "fig4") {
             let rows = fig4::summarize(&config, &runs);
-            let mut csv = String::from("method,m,mean,stderr,instances\n");
-            for r in &rows {
-                csv.push_str(&format!("{},{},{},{},{}\n", r.method, r.m, r.mean, r.stderr, r.instances));
-            }
-            write(&out.join("fig4.csv"), csv.as_bytes())?;
+            let lines = rows.iter().map(|r| format!("{},{},{},{},{}", r.method, r.m, r.mean, r.stderr, r.instances));
+            write_table(&out, "fig4", "method,m,mean,stderr,instances", lines)?;
             plot::fig4(&out, &rows, &config)?;
             eprintln!("fig4: wrote fig4.csv, fig4.svg, fig4.png in {}", out.display());
         }
@@ -124,8 +114,16 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    apprentice::output::write_atomically(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+/// Writes `DIR/NAME.csv`: the header, then the lines.
+fn write_table(dir: &Path, name: &str, header: &str, lines: impl Iterator<Item = String>) -> Result<(), String> {
+    let mut csv = format!("{header}\n");
+    lines.for_each(|l| {
+        csv.push_str(&l);
+        csv.push('\n');
+    });
+    let path = dir.join(format!("{name}.csv"));
+    apprentice::output::write_atomically(&path, csv.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(())
 }
 
 /// The runs of a figure in index order if all `total` are there; otherwise says what
@@ -152,7 +150,7 @@ fn run_missing<C, R>(
     total: usize,
     shard: Option<Shard>,
     store: &Store,
-    run: impl Fn(usize) -> Result<R, String> + Sync,
+    run: impl Fn(usize) -> experiments::Result<R> + Sync,
 ) -> Result<BTreeMap<usize, R>, String>
 where
     C: Serialize,

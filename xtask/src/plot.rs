@@ -128,21 +128,22 @@ fn write_both(dir: &Path, name: &str, axes: &Axes, curves: &[Curve]) -> Result<(
     result
 }
 
-/// Figure 3: distance to the expert's feature expectations against iterations.
-pub fn fig3(dir: &Path, rows: &[Fig3Row], config: &Fig3Config) -> Result<(), String> {
-    let curves: Vec<Curve> = ["max-margin", "projection"]
+/// One curve per name, from rows given as `(method, x, mean, stderr)`.
+fn curves(names: &[&str], rows: impl Iterator<Item = (&'static str, f64, f64, f64)> + Clone) -> Vec<Curve> {
+    names
         .iter()
         .zip(COLORS)
         .map(|(&method, color)| Curve {
             label: method.to_owned(),
             color,
-            points: rows
-                .iter()
-                .filter(|r| r.method == method)
-                .map(|r| (r.iteration as f64, r.mean, r.stderr))
-                .collect(),
+            points: rows.clone().filter(|r| r.0 == method).map(|(_, x, m, s)| (x, m, s)).collect(),
         })
-        .collect();
+        .collect()
+}
+
+/// Figure 3: distance to the expert's feature expectations against iterations.
+pub fn fig3(dir: &Path, rows: &[Fig3Row], config: &Fig3Config) -> Result<(), String> {
+    let points = rows.iter().map(|r| (r.method, r.iteration as f64, r.mean, r.stderr));
     let caption = format!("Figure 3: {}x{} gridworld, {} runs, mean and 1 s.e.", config.size, config.size, config.runs);
     let axes = Axes {
         caption: &caption,
@@ -150,28 +151,13 @@ pub fn fig3(dir: &Path, rows: &[Fig3Row], config: &Fig3Config) -> Result<(), Str
         y_desc: "Distance to expert's feature expectations, (1-gamma) ||mu_E - mu||_2",
         log_x: false,
     };
-    write_both(dir, "fig3", &axes, &curves)
+    write_both(dir, "fig3", &axes, &curves(&["max-margin", "projection"], points))
 }
 
-/// Figure 4: performance against the number of trajectories (log scale).
+/// Figure 4: performance against the number of trajectories (log scale); the six
+/// curves of the paper (the mixtures' values are in the CSV only).
 pub fn fig4(dir: &Path, rows: &[Fig4Row], config: &Fig4Config) -> Result<(), String> {
-    let shown = [
-        "expert",
-        "irl-all-features",
-        "irl-nonzero-features",
-        "mimic",
-        "parameterized-stochastic",
-        "parameterized-majority",
-    ];
-    let curves: Vec<Curve> = shown
-        .iter()
-        .zip(COLORS)
-        .map(|(&method, color)| Curve {
-            label: method.to_owned(),
-            color,
-            points: rows.iter().filter(|r| r.method == method).map(|r| (r.m as f64, r.mean, r.stderr)).collect(),
-        })
-        .collect();
+    let points = rows.iter().map(|r| (r.method, r.m as f64, r.mean, r.stderr));
     let caption =
         format!("Figure 4: {}x{} gridworld, {} instances, mean and 1 s.e.", config.size, config.size, config.instances);
     let axes = Axes {
@@ -180,5 +166,5 @@ pub fn fig4(dir: &Path, rows: &[Fig4Row], config: &Fig4Config) -> Result<(), Str
         y_desc: "Performance, (1-gamma) w* . mu(pi)",
         log_x: true,
     };
-    write_both(dir, "fig4", &axes, &curves)
+    write_both(dir, "fig4", &axes, &curves(&experiments::fig4::METHODS[..6], points))
 }

@@ -213,7 +213,8 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     let mut points = Vec::new();
     for &m in &config.m_values {
         let sample = &demos[..m];
-        let (all, all_mixture, all_calls) = irl_performance(mdp, features, sample, w_star, |o| Ok(o.mus()), config, seed)?;
+        let (all, all_mixture, all_calls) =
+            irl_performance(mdp, features, sample, w_star, |o| Ok(o.mus()), config, seed)?;
         let (nz, nz_mixture, nz_calls) = irl_performance(mdp, &reduced, sample, w_star, all_mus, config, seed)?;
         let mimic = value(&irl::mimic(sample, mdp.n_states(), mdp.n_actions())?)?;
         let stochastic = value(&irl::parameterized_stochastic(sample, &regions, mdp.n_actions())?)?;
