@@ -2,8 +2,10 @@
 //!
 //! - `reproduce-figures`: the paper's Figures 3 and 4 from nothing (JSON Lines of
 //!   finished runs, CSV tables, SVG and PNG plots).
-//! - `bench`: the criterion benchmarks of the planners.
+//! - `bench`: the criterion benchmarks of the planners; `bench --vs-python` times the
+//!   CLI against a numpy/scipy reference on the same gridworld file.
 
+mod bench;
 mod figures;
 mod plot;
 
@@ -23,15 +25,21 @@ struct Cli {
 enum Command {
     /// Regenerates Figures 3 and 4 of the paper into DIR (default docs/figures).
     ReproduceFigures(figures::Args),
-    /// Runs the criterion benchmarks of the planners (crates/solvers/benches).
-    Bench,
+    /// Runs the criterion benchmarks of the planners (crates/solvers/benches), or with
+    /// --vs-python the side-by-side comparison with a numpy/scipy reference.
+    Bench {
+        /// Time `apprentice learn` against a numpy/scipy reference on the same file.
+        #[arg(long)]
+        vs_python: bool,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::ReproduceFigures(args) => figures::reproduce(&args),
-        Command::Bench => bench(),
+        Command::Bench { vs_python: true } => bench::vs_python(&workspace_root()),
+        Command::Bench { vs_python: false } => bench(),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,8 @@
 //! The apprenticeship loop of Sec. 3 (max-margin) and Sec. 3.1 (projection).
 
-use mdp_core::{Evaluator, FeatureKind, Features, Mixture, Policy, TabularMdp, dot, features_from_visitation};
+use mdp_core::{
+    Evaluator, FeatureKind, Features, IterativeEvaluator, Mixture, Policy, TabularMdp, dot, features_from_visitation,
+};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use solvers::Planner;
 
@@ -95,7 +97,9 @@ pub struct Iteration {
     /// (The planner receives `w / ||w||_2`, which has the same optimal policies.)
     /// Entry 0 is all zeros: `pi^(0)` is random, not planned.
     pub w: Vec<f64>,
-    /// `mu^(i) = mu(pi^(i))`, exact (Eq. 4).
+    /// `mu^(i) = mu(pi^(i))` (Eq. 4): exact by sparse LU on MDPs of fewer than 4096
+    /// states; on larger ones by the iterative [`mdp_core::IterativeEvaluator`], every
+    /// entry certified within `1e-10 max phi / (1 - gamma)` of the exact value.
     pub mu: Vec<f64>,
     /// `pi^(i)`.
     pub policy: Policy,
@@ -222,7 +226,11 @@ pub(crate) fn check_features(mdp: &TabularMdp, features: &Features) -> Result<()
 /// 3. The loop stops when `t <= epsilon`, when the policy made no progress (see
 ///    [`Termination::NoImprovement`]) or after `config.max_iterations` planner calls.
 /// 4. Otherwise the planner is called with the reward `(w / ||w||_2) . phi` and no
-///    warm start, and `mu` of its policy is computed exactly (Eq. 4).
+///    warm start, and `mu` of its policy is computed (Eq. 4): exactly by sparse LU on
+///    MDPs of fewer than 4096 states, else by the multigrid
+///    [`mdp_core::IterativeEvaluator`] certified to `||d - d*||_1 <= 1e-10 / (1 - gamma)`.
+///    The planner is bound to the MDP once ([`solvers::Planner::prepare`]), and a policy
+///    met before gets the `mu` computed for it then.
 ///
 /// No warm start is passed: consecutive rewards differ in direction (and, for
 /// projection, in scale), not by a small perturbation, so the previous values are not
@@ -258,17 +266,14 @@ pub fn apprenticeship_observed(
     check_length("expert feature expectations", mu_expert, k)?;
     check_finite("expert feature expectations", mu_expert)?;
 
-    let evaluator = Evaluator::new(mdp)?;
-    let mu_of = |policy: &Policy| -> Result<Vec<f64>> {
-        let d = evaluator.factorize(policy)?.visitation();
-        Ok(features_from_visitation(features, policy, &d))
-    };
+    let mut mu_solver = MuSolver::new(mdp)?;
+    let mut planner = planner.prepare(mdp)?;
 
     // Step 1: a random deterministic policy.
     let mut rng = StdRng::seed_from_u64(config.seed);
     let actions = (0..mdp.n_states()).map(|_| rng.random_range(0..mdp.n_actions())).collect();
     let policy = Policy::deterministic(actions, mdp.n_actions())?;
-    let mu = mu_of(&policy)?;
+    let mu = mu_solver.mu(features, &policy)?;
 
     let mut state = match config.method {
         Method::Projection => State::projection(mu_expert, &mu),
@@ -293,9 +298,12 @@ pub fn apprenticeship_observed(
         let norm = dot(&w, &w).sqrt();
         let unit: Vec<f64> = if norm > 0.0 { w.iter().map(|x| x / norm).collect() } else { w.clone() };
         let reward = features.reward(&unit)?;
-        let plan = planner.plan(mdp, &reward, None)?;
-        // Step 5.
-        let mu = mu_of(&plan.policy)?;
+        let plan = planner.plan(&reward, None)?;
+        // Step 5. A policy met before has the same mu (and must, for NoImprovement).
+        let mu = match iterations.iter().find(|it| it.policy == plan.policy) {
+            Some(earlier) => earlier.mu.clone(),
+            None => mu_solver.mu(features, &plan.policy)?,
+        };
         // Step 2 of the next round.
         no_improvement = state.add(&mu, i + 1)?;
         iterations.push(Iteration { t: state.t(), w, mu, policy: plan.policy });
@@ -314,6 +322,45 @@ pub fn apprenticeship_observed(
         point_weights,
         clipped,
     })
+}
+
+/// MDPs with at least this many states get their feature expectations from the
+/// iterative (multigrid) evaluator; smaller ones from the sparse LU.
+pub(crate) const ITERATIVE_MU_MIN_STATES: usize = 4096;
+
+/// The certified relative accuracy of iterative feature expectations: the visitation is
+/// within `MU_TOLERANCE / (1 - gamma)` of the exact one in the 1-norm, so every entry of
+/// `mu` is within `MU_TOLERANCE * max phi / (1 - gamma)` of its exact value (about 1e-8 at
+/// the paper's gamma), far below the distances the loop resolves.
+pub(crate) const MU_TOLERANCE: f64 = 1e-10;
+
+/// How step 5 computes `mu(pi)`: a sparse LU per policy (exact), or for large MDPs the
+/// multigrid-preconditioned iterative solve, whose work grows about linearly with the
+/// MDP and whose accuracy is certified by its residual (see [`IterativeEvaluator`]).
+enum MuSolver<'m> {
+    Exact(Evaluator<'m>),
+    Iterative(Box<IterativeEvaluator<'m>>),
+}
+
+impl<'m> MuSolver<'m> {
+    fn new(mdp: &'m TabularMdp) -> Result<Self> {
+        Ok(if mdp.n_states() >= ITERATIVE_MU_MIN_STATES {
+            MuSolver::Iterative(Box::new(IterativeEvaluator::new(mdp)))
+        } else {
+            MuSolver::Exact(Evaluator::new(mdp)?)
+        })
+    }
+
+    fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
+        let d = match self {
+            MuSolver::Exact(evaluator) => evaluator.factorize(policy)?.visitation(),
+            MuSolver::Iterative(evaluator) => {
+                evaluator.set_policy(policy)?;
+                evaluator.visitation(MU_TOLERANCE, None)?.solution
+            }
+        };
+        Ok(features_from_visitation(features, policy, &d))
+    }
 }
 
 /// What each method carries from one iteration to the next.
@@ -411,5 +458,37 @@ impl State {
                 Ok(no_progress)
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use envs_gridworld::{Gridworld, GridworldConfig};
+    use mdp_core::feature_expectations;
+    use solvers::ValueIteration;
+
+    use super::*;
+
+    #[test]
+    fn iterative_feature_expectations_match_the_lu() {
+        // 4096 states: step 5 uses the multigrid; every mu must be within its certificate
+        // of the sparse LU's.
+        let config = GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() };
+        let world = Gridworld::new(&config, 4).unwrap();
+        let (mdp, phi) = (world.mdp(), world.features());
+        assert!(mdp.n_states() >= ITERATIVE_MU_MIN_STATES);
+        let planner = ValueIteration::default();
+        let expert = planner.plan(mdp, &phi.reward(world.true_weights()).unwrap(), None).unwrap().policy;
+        let mu_expert = feature_expectations(mdp, phi, &expert).unwrap();
+        let config = Config { method: Method::Projection, epsilon: 0.0, max_iterations: 6, seed: 1 };
+        let outcome = apprenticeship(mdp, phi, &mu_expert, &planner, &config).unwrap();
+        assert_eq!(outcome.iterations.len(), 7);
+        let bound = MU_TOLERANCE / (1.0 - mdp.gamma()) + 1e-10;
+        for (i, it) in outcome.iterations.iter().enumerate() {
+            let exact = feature_expectations(mdp, phi, &it.policy).unwrap();
+            let error = it.mu.iter().zip(&exact).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(error <= bound, "policy {i}: mu off by {error}");
+        }
+        assert!(outcome.iterations.windows(2).all(|p| p[1].t <= p[0].t * (1.0 + 1e-12)));
     }
 }

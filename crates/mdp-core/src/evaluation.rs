@@ -7,6 +7,7 @@ use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use crate::features::dot;
+use crate::multilevel::{Hierarchy, Numeric, Side};
 use crate::{Features, MdpError, Mixture, Policy, Result, Reward, TabularMdp};
 
 /// Exact evaluation of the policies of one MDP.
@@ -226,5 +227,318 @@ impl Mixture {
             mu.iter_mut().zip(&mu_i).for_each(|(m, x)| *m += lambda * x);
         }
         Ok(mu)
+    }
+}
+
+/// Inner GMRES iterations an [`IterativeEvaluator`] spends on one system before it
+/// falls back to the exact sparse LU.
+pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
+
+/// Iterative evaluation of the policies of one MDP, each answer certified by its residual.
+///
+/// The same systems as [`Evaluator`], `(I - gamma P_pi^T) d = D` and
+/// `(I - gamma P_pi) v = r_pi`, solved by restarted GMRES preconditioned with an
+/// aggregation multigrid V-cycle (Gauss-Seidel smoothing; the aggregates and every
+/// level's sparsity pattern are built once per MDP in [`IterativeEvaluator::new`], only
+/// the numbers are filled in per policy). The work per solve is close to linear in the
+/// number of transitions, where a sparse LU grows faster and needs much more memory.
+///
+/// # What the answer guarantees
+/// Let `x` be the answer and `rho` its true residual, recomputed at the end.
+/// - Visitation: `||d - d*||_1 <= ||D - (I - gamma P_pi^T) d||_1 / (1 - gamma)`, because
+///   `(I - gamma P_pi^T)^{-1} = sum_t gamma^t (P_pi^T)^t` and `P_pi^T` does not increase
+///   the 1-norm. Feature expectations from `d` are then off by at most
+///   `max_{s,a} ||phi(s, a)||_inf` times that bound in every entry.
+/// - Values: `||v - v*||_inf <= ||r_pi - (I - gamma P_pi) v||_inf / (1 - gamma)`, because
+///   `P_pi` does not increase the sup norm.
+///
+/// `tolerance` is relative: the visitation stops at `||rho||_1 <= tolerance` (so
+/// `||d - d*||_1 <= tolerance ||d*||_1`, since `||d*||_1 = 1 / (1 - gamma)`), the values at
+/// `||rho||_inf <= tolerance ||r_pi||_inf` (so `||v - v*||_inf <= tolerance
+/// ||r_pi||_inf / (1 - gamma)`, relative to the largest possible value). If
+/// [`ITERATIVE_MAX_ITERATIONS`] inner iterations are not enough, the system is solved by
+/// the sparse LU of [`Evaluator`] instead, and the bound is that of its residual.
+///
+/// Everything runs on the calling thread, in a fixed order: the same inputs give the
+/// same numbers.
+#[derive(Debug)]
+pub struct IterativeEvaluator<'m> {
+    mdp: &'m TabularMdp,
+    hierarchy: Hierarchy,
+    numeric: Numeric,
+    policy: Option<Policy>,
+}
+
+/// An answer of [`IterativeEvaluator`] with its certificate.
+#[derive(Debug, Clone)]
+pub struct Certified {
+    /// The visitation `d` or the values `v`.
+    pub solution: Vec<f64>,
+    /// The true residual: `||D - (I - gamma P_pi^T) d||_1` or `||r_pi - (I - gamma P_pi) v||_inf`.
+    pub residual: f64,
+    /// `residual / (1 - gamma)`: a bound on `||d - d*||_1` or `||v - v*||_inf`.
+    pub error_bound: f64,
+    /// Inner GMRES iterations (each one V-cycle); 0 if the warm start was accepted as it was.
+    pub iterations: usize,
+    /// Whether the sparse LU had to be used.
+    pub exact_fallback: bool,
+}
+
+impl<'m> IterativeEvaluator<'m> {
+    /// Builds the aggregation hierarchy of `mdp` (its patterns do not depend on the policy).
+    pub fn new(mdp: &'m TabularMdp) -> Self {
+        let hierarchy = Hierarchy::new(mdp);
+        let numeric = Numeric::new(&hierarchy);
+        Self { mdp, hierarchy, numeric, policy: None }
+    }
+
+    /// The MDP this evaluator belongs to.
+    pub fn mdp(&self) -> &'m TabularMdp {
+        self.mdp
+    }
+
+    /// Number of nodes on each level of the hierarchy, finest (the states) first.
+    pub fn level_sizes(&self) -> Vec<usize> {
+        self.hierarchy.sizes()
+    }
+
+    /// Fills in the systems of `policy` on every level; the solves below then refer to it.
+    pub fn set_policy(&mut self, policy: &Policy) -> Result<()> {
+        check_policy(self.mdp, policy)?;
+        self.numeric.assemble(&self.hierarchy, self.mdp, policy);
+        self.policy = Some(policy.clone());
+        Ok(())
+    }
+
+    /// The discounted state visitation of the current policy, certified to
+    /// `||d - d*||_1 <= tolerance / (1 - gamma)` (see the type's documentation), from
+    /// `warm` if given (else from `D / (1 - gamma)`, which has the right total).
+    pub fn visitation(&mut self, tolerance: f64, warm: Option<&[f64]>) -> Result<Certified> {
+        let mdp = self.mdp;
+        let start = match warm {
+            Some(w) => {
+                check_length("warm start visitation", w.len(), mdp.n_states())?;
+                w.to_vec()
+            }
+            None => mdp.initial().iter().map(|x| x / (1.0 - mdp.gamma())).collect(),
+        };
+        self.solve(Side::Visitation, mdp.initial(), start, tolerance)
+    }
+
+    /// The values of the current policy for per-state rewards `reward_pi` (see
+    /// [`policy_reward`]), certified to `||v - v*||_inf <= tolerance ||r_pi||_inf / (1 -
+    /// gamma)`, from `warm` if given (else from zero).
+    pub fn values_for(&mut self, reward_pi: &[f64], tolerance: f64, warm: Option<&[f64]>) -> Result<Certified> {
+        let n = self.mdp.n_states();
+        check_length("per-state rewards", reward_pi.len(), n)?;
+        let start = match warm {
+            Some(w) => {
+                check_length("warm start values", w.len(), n)?;
+                w.to_vec()
+            }
+            None => vec![0.0; n],
+        };
+        self.solve(Side::Values, reward_pi, start, tolerance)
+    }
+
+    fn solve(&mut self, side: Side, b: &[f64], mut x: Vec<f64>, tolerance: f64) -> Result<Certified> {
+        if !(tolerance.is_finite() && tolerance >= 0.0) {
+            return Err(MdpError::Parameter {
+                name: "tolerance",
+                value: tolerance,
+                why: "expected a finite non-negative relative residual",
+            });
+        }
+        let Some(policy) = self.policy.clone() else {
+            return Err(MdpError::NoData("policy of the iterative evaluator (call set_policy first)"));
+        };
+        let (h, gamma) = (&self.hierarchy, self.mdp.gamma());
+        let norm = |r: &[f64]| match side {
+            Side::Visitation => r.iter().map(|v| v.abs()).sum::<f64>(),
+            Side::Values => r.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+        };
+        let target = match side {
+            Side::Visitation => tolerance * b.iter().map(|v| v.abs()).sum::<f64>(),
+            Side::Values => tolerance * b.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+        };
+        let mut r = vec![0.0; b.len()];
+        self.numeric.residual0(h, side, b, &x, &mut r);
+        let mut residual = norm(&r);
+        let mut iterations = 0;
+        // GMRES works in the 2-norm; aim at the 2-norm that the certificate's norm would
+        // have with the current ratio of norms, and tighten after a miss.
+        let mut ratio = norm2(&r) / residual.max(f64::MIN_POSITIVE);
+        while residual > target && iterations < ITERATIVE_MAX_ITERATIONS {
+            let target2 = 0.5 * target * ratio;
+            iterations += self.numeric.gmres(h, 0, side, b, &mut x, target2, ITERATIVE_MAX_ITERATIONS - iterations);
+            self.numeric.residual0(h, side, b, &x, &mut r);
+            residual = norm(&r);
+            ratio = (norm2(&r) / residual.max(f64::MIN_POSITIVE)).min(ratio * 0.5);
+        }
+        let mut exact_fallback = false;
+        if residual > target {
+            let evaluator = Evaluator::new(self.mdp)?;
+            let system = evaluator.factorize(&policy)?;
+            x = system.solve(b, side == Side::Values);
+            self.numeric.residual0(h, side, b, &x, &mut r);
+            residual = norm(&r);
+            exact_fallback = true;
+        }
+        Ok(Certified { solution: x, residual, error_bound: residual / (1.0 - gamma), iterations, exact_fallback })
+    }
+}
+
+fn check_length(what: &'static str, got: usize, expected: usize) -> Result<()> {
+    if got == expected { Ok(()) } else { Err(MdpError::Mismatch { what, got, expected }) }
+}
+
+fn norm2(a: &[f64]) -> f64 {
+    a.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+    use super::*;
+    use crate::Transition;
+
+    /// A `side x side` grid, four compass actions that slip to a uniform compass move
+    /// with probability `slip` (walls keep the agent in place), uniform start.
+    fn grid(side: usize, slip: f64, gamma: f64) -> TabularMdp {
+        let n = side * side;
+        let moves: [(isize, isize); 4] = [(-1, 0), (0, 1), (1, 0), (0, -1)];
+        let target = |s: usize, m: usize| {
+            let (r, c) = ((s / side) as isize + moves[m].0, (s % side) as isize + moves[m].1);
+            if r < 0 || c < 0 || r >= side as isize || c >= side as isize { s } else { r as usize * side + c as usize }
+        };
+        let mut transitions = Vec::new();
+        for s in 0..n {
+            for a in 0..4 {
+                for m in 0..4 {
+                    let p = slip / 4.0 + if m == a { 1.0 - slip } else { 0.0 };
+                    transitions.push(Transition { state: s, action: a, next_state: target(s, m), probability: p });
+                }
+            }
+        }
+        TabularMdp::new(n, 4, gamma, vec![1.0 / n as f64; n], transitions).unwrap()
+    }
+
+    fn random_policy(mdp: &TabularMdp, seed: u64, stochastic: bool) -> Policy {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let (n, k) = (mdp.n_states(), mdp.n_actions());
+        if stochastic {
+            let mut p: Vec<f64> = (0..n * k).map(|_| rng.random::<f64>()).collect();
+            for row in p.chunks_exact_mut(k) {
+                let sum: f64 = row.iter().sum();
+                row.iter_mut().for_each(|x| *x /= sum);
+            }
+            Policy::stochastic(p, k).unwrap()
+        } else {
+            // Blocks of one action, so that the flow has long paths and traps.
+            Policy::deterministic((0..n).map(|s| (s / 7 + s / 97) % k).collect(), k).unwrap()
+        }
+    }
+
+    /// The iterative answers agree with the sparse LU within their certified bounds,
+    /// and the bounds meet the tolerance.
+    #[track_caller]
+    fn check_against_lu(mdp: &TabularMdp, policy: &Policy, tolerance: f64) {
+        let gamma = mdp.gamma();
+        let exact = Evaluator::new(mdp).unwrap();
+        let exact = exact.factorize(policy).unwrap();
+        let mut iterative = IterativeEvaluator::new(mdp);
+        iterative.set_policy(policy).unwrap();
+        // Rounding of the LU's own answer, in the norms of the bounds.
+        let rounding = 1e-12 / (1.0 - gamma);
+
+        let d = iterative.visitation(tolerance, None).unwrap();
+        let d_lu = exact.visitation();
+        let error: f64 = d.solution.iter().zip(&d_lu).map(|(a, b)| (a - b).abs()).sum();
+        assert!(d.error_bound <= tolerance / (1.0 - gamma), "bound {} above the target", d.error_bound);
+        assert!(error <= d.error_bound + rounding, "visitation off by {error}, certified {}", d.error_bound);
+        assert!(!d.exact_fallback, "the multigrid should converge here");
+
+        let reward: Vec<f64> = (0..mdp.n_states()).map(|s| ((s * 37) % 11) as f64 / 10.0 - 0.5).collect();
+        let v = iterative.values_for(&reward, tolerance, None).unwrap();
+        let v_lu = exact.values_for(&reward);
+        let error = v.solution.iter().zip(&v_lu).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        let scale = reward.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+        assert!(v.error_bound <= tolerance * scale / (1.0 - gamma));
+        assert!(error <= v.error_bound + rounding * scale, "values off by {error}, certified {}", v.error_bound);
+
+        // Warm-started from its own answer, nothing is left to do.
+        let again = iterative.values_for(&reward, tolerance, Some(&v.solution)).unwrap();
+        assert_eq!(again.iterations, 0);
+        assert_eq!(again.solution, v.solution);
+    }
+
+    #[test]
+    fn iterative_evaluation_matches_the_lu_on_grids() {
+        for (side, gamma) in [(3, 0.9), (24, 0.99), (50, 0.99), (50, 0.999)] {
+            let mdp = grid(side, 0.3, gamma);
+            for (seed, stochastic) in [(1, false), (2, true)] {
+                for tolerance in [1e-6, 1e-11] {
+                    check_against_lu(&mdp, &random_policy(&mdp, seed, stochastic), tolerance);
+                }
+            }
+        }
+        let levels = IterativeEvaluator::new(&grid(50, 0.3, 0.99)).level_sizes();
+        assert!(levels.len() >= 3 && levels[0] == 2500, "{levels:?}");
+        assert!(levels.windows(2).all(|w| w[1] < w[0]), "{levels:?}");
+    }
+
+    #[test]
+    fn iterative_evaluation_matches_the_lu_on_random_mdps() {
+        // Dense-ish random transitions: poor coarsening, few levels.
+        let mut rng = StdRng::seed_from_u64(11);
+        let (n, k) = (300, 3);
+        let mut transitions = Vec::new();
+        for s in 0..n {
+            for a in 0..k {
+                let targets: Vec<usize> = (0..4).map(|_| rng.random_range(0..n)).collect();
+                for &t in &targets {
+                    transitions.push(Transition { state: s, action: a, next_state: t, probability: 0.25 });
+                }
+            }
+        }
+        let mut initial = vec![0.0; n];
+        initial[0] = 0.5;
+        initial[17] = 0.5;
+        let mdp = TabularMdp::new(n, k, 0.95, initial, transitions).unwrap();
+        check_against_lu(&mdp, &random_policy(&mdp, 3, true), 1e-10);
+        check_against_lu(&mdp, &random_policy(&mdp, 4, false), 1e-10);
+    }
+
+    #[test]
+    fn iterative_answers_do_not_depend_on_history() {
+        let mdp = grid(30, 0.3, 0.99);
+        let (p1, p2) = (random_policy(&mdp, 1, false), random_policy(&mdp, 2, true));
+        let mut a = IterativeEvaluator::new(&mdp);
+        a.set_policy(&p1).unwrap();
+        let first = a.visitation(1e-9, None).unwrap();
+        a.set_policy(&p2).unwrap();
+        a.visitation(1e-9, None).unwrap();
+        a.set_policy(&p1).unwrap();
+        let again = a.visitation(1e-9, None).unwrap();
+        assert_eq!(first.solution, again.solution);
+        assert_eq!(first.iterations, again.iterations);
+    }
+
+    #[test]
+    fn iterative_inputs_are_checked() {
+        let mdp = grid(4, 0.3, 0.9);
+        let mut evaluator = IterativeEvaluator::new(&mdp);
+        assert!(matches!(evaluator.visitation(1e-8, None), Err(MdpError::NoData(_))));
+        let wrong = Policy::deterministic(vec![0; 3], 4).unwrap();
+        assert!(matches!(evaluator.set_policy(&wrong), Err(MdpError::Mismatch { got: 3, expected: 16, .. })));
+        evaluator.set_policy(&Policy::uniform(16, 4).unwrap()).unwrap();
+        assert!(matches!(evaluator.visitation(f64::NAN, None), Err(MdpError::Parameter { name: "tolerance", .. })));
+        assert!(matches!(evaluator.visitation(1e-8, Some(&[0.0; 3])), Err(MdpError::Mismatch { got: 3, .. })));
+        assert!(matches!(evaluator.values_for(&[0.0; 5], 1e-8, None), Err(MdpError::Mismatch { got: 5, .. })));
+        // A tolerance of zero is out of reach of rounding: the LU answers.
+        let exact = evaluator.visitation(0.0, None).unwrap();
+        assert!(exact.exact_fallback);
+        assert!(exact.error_bound < 1e-12);
     }
 }

@@ -39,13 +39,16 @@ mod error;
 mod evaluation;
 mod features;
 mod mdp;
+mod multilevel;
 mod policy;
 mod rollout;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use error::{MdpError, Result};
 pub use evaluation::{
-    Evaluator, PolicySystem, discounted_visitation, feature_expectations, features_from_visitation, objective,
-    policy_reward, policy_values,
+    Certified, Evaluator, ITERATIVE_MAX_ITERATIONS, IterativeEvaluator, PolicySystem, discounted_visitation,
+    feature_expectations, features_from_visitation, objective, policy_reward, policy_values,
 };
 pub use features::{FeatureKind, Features, Reward, dot};
 pub use mdp::{SUM_TOLERANCE, SuccessorBlock, TabularMdp, Transition};

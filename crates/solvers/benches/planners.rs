@@ -5,6 +5,8 @@
 //!   nearby reward (`w* + 0.05 w'`, `w'` the true weights of seed 1), as in the IRL loop.
 //! - `optimal_policy/policy_iteration/<size>`: `PolicyIteration::default()`, small sizes.
 //! - `feature_expectations/<size>`: exact `mu(pi)` of the optimal policy (one sparse LU).
+//! - `feature_expectations_iterative/<size>`: the same by `IterativeEvaluator` (multigrid
+//!   GMRES), certified to `||d - d*||_1 <= 1e-10 / (1 - gamma)`, hierarchy built once.
 //!
 //! Run with `cargo bench -p solvers`; results are in docs/performance.md.
 
@@ -13,7 +15,7 @@ use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use envs_gridworld::{Gridworld, GridworldConfig};
-use mdp_core::{Reward, feature_expectations};
+use mdp_core::{IterativeEvaluator, Reward, feature_expectations, features_from_visitation};
 use solvers::{Planner, PolicyIteration, ValueIteration};
 
 const SIZES: [usize; 4] = [32, 64, 128, 256];
@@ -70,6 +72,21 @@ fn planners(c: &mut Criterion) {
             b.iter(|| {
                 feature_expectations(black_box(inst.world.mdp()), black_box(inst.world.features()), black_box(&policy))
                     .expect("feature expectations")
+            })
+        });
+    }
+    group.finish();
+
+    let mut group = c.benchmark_group("feature_expectations_iterative");
+    group.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
+    for (size, inst) in &instances {
+        let policy = vi.plan(inst.world.mdp(), &inst.reward, None).expect("plan").policy;
+        let mut evaluator = IterativeEvaluator::new(inst.world.mdp());
+        group.bench_with_input(BenchmarkId::from_parameter(size), inst, |b, inst| {
+            b.iter(|| {
+                evaluator.set_policy(black_box(&policy)).expect("policy");
+                let d = evaluator.visitation(1e-10, None).expect("visitation").solution;
+                features_from_visitation(inst.world.features(), &policy, &d)
             })
         });
     }

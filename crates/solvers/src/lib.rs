@@ -72,6 +72,21 @@
 //! Tolerances below about `1e-13` may be out of reach of floating point: use
 //! [`PolicyIteration`] for exact values.
 //!
+//! ## Multigrid Newton steps (large MDPs)
+//! On MDPs with at least [`ACCELERATION_MIN_STATES`] states, every 16 sweeps a check is
+//! forced, and a failed check is followed by a rough Newton (policy iteration) step
+//! instead of the lower-bound shift: `V <- V + e` with `e` an approximate solution, to a
+//! relative residual of 1e-2, of `(I - gamma P_pi) e = T V - V` for the greedy `pi` (so
+//! that `V + e` approximates `V^pi`), by [`mdp_core::IterativeEvaluator`]'s
+//! aggregation-multigrid GMRES. Gauss-Seidel sweeps remove local errors quickly but the
+//! value levels of whole regions (each basin that the greedy policy stays in) only at
+//! about the rate `gamma`; the Newton step moves those at once. On the 128 x 128
+//! gridworld with the IRL loop's rewards this cut the sweeps from about 380 to about 75.
+//! Nothing in the certificate changes: the run still stops only at a Jacobi check that
+//! passes the rule above, so the guarantees are the same; `iterations` counts sweeps
+//! and checks (not the multigrid's inner iterations). [`Planner::prepare`] builds the
+//! successor-major layout and the multigrid hierarchy once per MDP.
+//!
 //! # Policy iteration
 //! Starts from the greedy policy w.r.t. the warm start (or w.r.t. zero values, i.e. the
 //! immediate reward), evaluates it exactly, and switches a state's action only if some
@@ -117,7 +132,7 @@ mod value_iteration;
 
 pub use backup::{Backup, bellman_backup, greedy_policy, q_values};
 pub use policy_iteration::{PolicyIteration, SWITCH_THRESHOLD};
-pub use value_iteration::ValueIteration;
+pub use value_iteration::{ACCELERATION_MIN_STATES, ValueIteration};
 
 use mdp_core::{MdpError, Policy, Reward, TabularMdp};
 
@@ -189,4 +204,29 @@ pub trait Planner: Sync {
 
     /// Solves the MDP with `reward`, starting from `warm_start` values if given.
     fn plan(&self, mdp: &TabularMdp, reward: &Reward, warm_start: Option<&[f64]>) -> Result<Plan>;
+
+    /// Binds the planner to `mdp` for many rewards, so that what depends on the MDP
+    /// alone (memory layouts, multigrid hierarchies) is built once, as the IRL loop
+    /// needs. The answers are those of [`Planner::plan`]. The default binds nothing.
+    fn prepare<'a>(&'a self, mdp: &'a TabularMdp) -> Result<Box<dyn PreparedPlanner + 'a>> {
+        Ok(Box::new(Unprepared { planner: self, mdp }))
+    }
+}
+
+/// A planner bound to one MDP by [`Planner::prepare`].
+pub trait PreparedPlanner {
+    /// Solves the bound MDP with `reward`, starting from `warm_start` values if given.
+    fn plan(&mut self, reward: &Reward, warm_start: Option<&[f64]>) -> Result<Plan>;
+}
+
+/// The default [`Planner::prepare`]: every call goes to [`Planner::plan`].
+struct Unprepared<'a, P: ?Sized> {
+    planner: &'a P,
+    mdp: &'a TabularMdp,
+}
+
+impl<P: Planner + ?Sized> PreparedPlanner for Unprepared<'_, P> {
+    fn plan(&mut self, reward: &Reward, warm_start: Option<&[f64]>) -> Result<Plan> {
+        self.planner.plan(self.mdp, reward, warm_start)
+    }
 }

@@ -1,10 +1,10 @@
 //! Gauss-Seidel value iteration with a certified stopping rule.
 
-use mdp_core::{Policy, Reward, TabularMdp};
+use mdp_core::{IterativeEvaluator, Policy, Reward, TabularMdp};
 
 use crate::backup::{WARM_START, check_inputs, jacobi, with_terms};
 use crate::kernel::{Kernel, SuccessorMajor, with_kernel};
-use crate::{Plan, Planner, Result, SolverError};
+use crate::{Plan, Planner, PreparedPlanner, Result, SolverError};
 
 /// Value iteration by in-place (Gauss-Seidel) sweeps in alternating directions, stopped
 /// by a certificate computed from a Jacobi Bellman residual.
@@ -42,7 +42,14 @@ impl ValueIteration {
         Ok(())
     }
 
-    fn solve<K: Kernel>(&self, mdp: &TabularMdp, kernel: &K, scale: f64, warm: Option<&[f64]>) -> Result<Plan> {
+    pub(crate) fn solve<K: Kernel>(
+        &self,
+        mdp: &TabularMdp,
+        kernel: &K,
+        scale: f64,
+        warm: Option<&[f64]>,
+        mut accelerator: Option<&mut IterativeEvaluator<'_>>,
+    ) -> Result<Plan> {
         let (n, gamma) = (mdp.n_states(), mdp.gamma());
         let target = self.tolerance * scale / (1.0 - gamma);
         // The stopping rule is `weight * span(T V - V) <= target`, with the larger of the
@@ -56,6 +63,7 @@ impl ValueIteration {
         // A warm start may already be converged: check it before sweeping.
         let mut check = warm.is_some();
         let mut forward = true;
+        let mut since_check = 0;
         loop {
             // The last allowed sweep is always a check, so that a failure reports a bound.
             if check || iterations + 1 == self.max_iterations {
@@ -79,6 +87,18 @@ impl ValueIteration {
                         tolerance: target,
                     });
                 }
+                if let Some(evaluator) = accelerator.as_deref_mut() {
+                    // A Newton (policy iteration) step: `V^pi = V + (I - gamma P_pi)^{-1} (T V - V)`
+                    // for the greedy `pi`, solved only roughly by the multigrid. It moves
+                    // the slow components (whole regions whose values are too low) at once.
+                    next.iter_mut().zip(&values).for_each(|(r, v)| *r -= v);
+                    evaluator.set_policy(&Policy::deterministic(actions.clone(), mdp.n_actions())?)?;
+                    let step = evaluator.values_for(&next, CORRECTION_TOLERANCE, None)?;
+                    values.iter_mut().zip(&step.solution).for_each(|(v, e)| *v += e);
+                    check = false;
+                    since_check = 0;
+                    continue;
+                }
                 // Keep the Jacobi step, moved down to its MacQueen lower bound
                 // `T V + gamma lo / (1 - gamma) <= V*`. That vector `W` is a sub-solution,
                 // `T W >= W` (since `T T V - T V >= gamma P_pi (T V - V) >= gamma lo`), so the
@@ -94,12 +114,21 @@ impl ValueIteration {
             let (lo, hi) = sweep(kernel, &mut values, forward);
             forward = !forward;
             iterations += 1;
+            since_check += 1;
             // The sweep's own change is not a certificate (it is not `T V - V` for one
             // `V`) but predicts it: check when it would pass.
-            check = weight * (hi - lo) <= target;
+            check = weight * (hi - lo) <= target || (accelerator.is_some() && since_check >= CORRECTION_EVERY);
         }
     }
 }
+
+/// Relative accuracy of the rough Newton steps of an accelerated run.
+const CORRECTION_TOLERANCE: f64 = 1e-2;
+/// Sweeps between two Newton steps of an accelerated run.
+const CORRECTION_EVERY: usize = 16;
+
+/// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
+pub const ACCELERATION_MIN_STATES: usize = 4096;
 
 /// Chains of updates interleaved by [`sweep`].
 const LANES: usize = 2;
@@ -187,9 +216,50 @@ impl Planner for ValueIteration {
         if scale == 0.0 {
             return zero_plan(mdp);
         }
-        let model = SuccessorMajor::new(mdp);
-        with_terms!(reward, |terms| with_kernel!(mdp, model, terms, |kernel| self
-            .solve(mdp, &kernel, scale, warm_start)))
+        PreparedValueIteration::new(self, mdp).run(reward, scale, warm_start)
+    }
+
+    fn prepare<'a>(&'a self, mdp: &'a TabularMdp) -> Result<Box<dyn PreparedPlanner + 'a>> {
+        self.validate()?;
+        Ok(Box::new(PreparedValueIteration::new(self, mdp)))
+    }
+}
+
+/// [`ValueIteration`] bound to one MDP: the successor-major copy of its transitions and
+/// the multigrid hierarchy of its accelerated steps are built once, for every reward.
+struct PreparedValueIteration<'a> {
+    vi: &'a ValueIteration,
+    mdp: &'a TabularMdp,
+    model: SuccessorMajor,
+    accelerator: Option<IterativeEvaluator<'a>>,
+}
+
+impl<'a> PreparedValueIteration<'a> {
+    fn new(vi: &'a ValueIteration, mdp: &'a TabularMdp) -> Self {
+        let accelerator = (mdp.n_states() >= ACCELERATION_MIN_STATES).then(|| IterativeEvaluator::new(mdp));
+        Self { vi, mdp, model: SuccessorMajor::new(mdp), accelerator }
+    }
+
+    fn run(&mut self, reward: &Reward, scale: f64, warm_start: Option<&[f64]>) -> Result<Plan> {
+        let (vi, mdp, model) = (self.vi, self.mdp, &self.model);
+        let accelerator = self.accelerator.as_mut();
+        with_terms!(reward, |terms| with_kernel!(mdp, model, terms, |kernel| vi.solve(
+            mdp,
+            &kernel,
+            scale,
+            warm_start,
+            accelerator
+        )))
+    }
+}
+
+impl PreparedPlanner for PreparedValueIteration<'_> {
+    fn plan(&mut self, reward: &Reward, warm_start: Option<&[f64]>) -> Result<Plan> {
+        let scale = check_inputs(self.mdp, reward, warm_start, WARM_START)?;
+        if scale == 0.0 {
+            return zero_plan(self.mdp);
+        }
+        self.run(reward, scale, warm_start)
     }
 }
 

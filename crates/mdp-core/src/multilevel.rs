@@ -1,0 +1,636 @@
+//! Aggregation multigrid for the two linear systems of one policy,
+//! `A v = r` (values) and `A^T d = D` (discounted visitation), `A = I - gamma P_pi`.
+//!
+//! The hierarchy is built once per MDP from the sparsity pattern alone: level 0 has the
+//! pattern of `A` (row `s` holds `{s} U succ(s)`, whatever the policy), each coarser
+//! level aggregates the nodes of the one below by plain greedy aggregation of its graph,
+//! and its pattern is that of `Q^T A Q` for the piecewise-constant prolongation `Q`. Per
+//! policy only numbers are filled in: level 0 from the MDP, the coarse levels by
+//! scatter-adding the fine entries into precomputed slots (the Galerkin product of a
+//! piecewise-constant `Q` is a sum over blocks), the coarsest level factorised densely.
+//! Since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems.
+//!
+//! A V-cycle (one forward Gauss-Seidel sweep, coarse correction, one backward sweep)
+//! preconditions restarted GMRES; the caller certifies the answer from its true residual.
+
+use crate::{Policy, TabularMdp};
+
+/// Which of the two systems of a policy is solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Side {
+    /// `A v = b`.
+    Values,
+    /// `A^T d = b`.
+    Visitation,
+}
+
+/// Nodes at or below which a level is the coarsest (solved by dense LU).
+const COARSEST: usize = 160;
+/// Largest coarsest level handed to the dense LU; beyond, it is smoothed instead.
+const DENSE_MAX: usize = 600;
+/// A level coarsening by less than this factor ends the hierarchy.
+const MIN_RATIO: f64 = 0.8;
+/// Most levels.
+const MAX_LEVELS: usize = 16;
+/// GMRES restart length.
+const RESTART: usize = 16;
+/// Gauss-Seidel sweeps before and after each coarse correction (alternating directions).
+const SWEEPS: usize = 2;
+/// Scaling of the coarse correction. Piecewise-constant prolongation undershoots smooth
+/// errors; measured on the 128 x 128 gridworld, 1.5 saved about 15% of the iterations.
+const OVER_CORRECTION: f64 = 1.5;
+
+/// A compressed sparse row pattern with the position of each diagonal entry.
+#[derive(Debug, Clone)]
+struct Pattern {
+    ptr: Vec<usize>,
+    idx: Vec<u32>,
+    diag: Vec<usize>,
+}
+
+impl Pattern {
+    fn n(&self) -> usize {
+        self.ptr.len() - 1
+    }
+
+    /// The transpose, and for each entry of `self` its slot in the transpose.
+    #[allow(clippy::needless_range_loop)] // rows and their entries by index, as in CSR texts
+    fn transpose(&self) -> (Pattern, Vec<u32>) {
+        let n = self.n();
+        let mut count = vec![0usize; n + 1];
+        for &j in &self.idx {
+            count[j as usize + 1] += 1;
+        }
+        for i in 0..n {
+            count[i + 1] += count[i];
+        }
+        let ptr = count.clone();
+        let mut next = count;
+        let mut idx = vec![0u32; self.idx.len()];
+        let mut slot = vec![0u32; self.idx.len()];
+        for i in 0..n {
+            for k in self.ptr[i]..self.ptr[i + 1] {
+                let j = self.idx[k] as usize;
+                idx[next[j]] = i as u32;
+                slot[k] = next[j] as u32;
+                next[j] += 1;
+            }
+        }
+        let diag = (0..n).map(|i| ptr[i] + idx[ptr[i]..ptr[i + 1]].partition_point(|&j| (j as usize) < i)).collect();
+        (Pattern { ptr, idx, diag }, slot)
+    }
+}
+
+/// One level of the hierarchy (pattern only).
+#[derive(Debug, Clone)]
+struct Level {
+    a: Pattern,
+    at: Pattern,
+    /// Slot in `at` of each entry of `a`.
+    to_t: Vec<u32>,
+    /// Aggregate (node of the next level) of each node; empty at the coarsest level.
+    agg: Vec<u32>,
+    /// Slot in the next level's `a` of each entry of `a`.
+    to_coarse: Vec<u32>,
+}
+
+impl Level {
+    fn new(a: Pattern) -> Self {
+        let (at, to_t) = a.transpose();
+        Self { a, at, to_t, agg: Vec::new(), to_coarse: Vec::new() }
+    }
+
+    fn n(&self) -> usize {
+        self.a.n()
+    }
+}
+
+/// The policy-independent part: patterns, aggregates and slot maps.
+#[derive(Debug, Clone)]
+pub(crate) struct Hierarchy {
+    levels: Vec<Level>,
+    /// Level-0 slot of successor `j` of state `s`, at `starts[s] + j`.
+    slots: Vec<u32>,
+    starts: Vec<usize>,
+    gamma: f64,
+}
+
+impl Hierarchy {
+    pub(crate) fn new(mdp: &TabularMdp) -> Self {
+        let n = mdp.n_states();
+        let mut ptr = Vec::with_capacity(n + 1);
+        let mut idx = Vec::with_capacity(mdp.n_successor_entries() + n);
+        let mut diag = Vec::with_capacity(n);
+        let mut slots = Vec::with_capacity(mdp.n_successor_entries());
+        let mut starts = Vec::with_capacity(n + 1);
+        ptr.push(0);
+        starts.push(0);
+        for s in 0..n {
+            let succ = mdp.block(s).successors;
+            let split = succ.partition_point(|&x| (x as usize) < s);
+            let has_self = succ.get(split).is_some_and(|&x| x as usize == s);
+            let base = idx.len();
+            idx.extend_from_slice(&succ[..split]);
+            diag.push(base + split);
+            idx.push(s as u32);
+            idx.extend_from_slice(&succ[if has_self { split + 1 } else { split }..]);
+            for j in 0..succ.len() {
+                slots.push((base + if j < split || has_self { j } else { j + 1 }) as u32);
+            }
+            ptr.push(idx.len());
+            starts.push(slots.len());
+        }
+        let mut levels = vec![Level::new(Pattern { ptr, idx, diag })];
+        loop {
+            let depth = levels.len();
+            let fine = levels.last_mut().expect("level 0");
+            let n = fine.n();
+            if n <= COARSEST || depth >= MAX_LEVELS {
+                break;
+            }
+            let (agg, n_coarse) = aggregate(&fine.a, &fine.at);
+            if n_coarse as f64 > MIN_RATIO * n as f64 {
+                break;
+            }
+            let (coarse, to_coarse) = galerkin_pattern(&fine.a, &agg, n_coarse);
+            fine.agg = agg;
+            fine.to_coarse = to_coarse;
+            levels.push(Level::new(coarse));
+        }
+        Self { levels, slots, starts, gamma: mdp.gamma() }
+    }
+
+    /// Nodes per level, finest first.
+    pub(crate) fn sizes(&self) -> Vec<usize> {
+        self.levels.iter().map(Level::n).collect()
+    }
+}
+
+/// Plain greedy aggregation of the graph of `a` (symmetrised): a node whose neighbours
+/// are all free starts an aggregate with them; leftovers join a neighbouring aggregate;
+/// what is still free (no aggregated neighbour) forms aggregates with its free neighbours.
+#[allow(clippy::needless_range_loop)] // `agg` is read and written at other indices in the loop
+fn aggregate(a: &Pattern, at: &Pattern) -> (Vec<u32>, usize) {
+    const FREE: u32 = u32::MAX;
+    let n = a.n();
+    let mut agg = vec![FREE; n];
+    let neighbours =
+        |i: usize| a.idx[a.ptr[i]..a.ptr[i + 1]].iter().chain(&at.idx[at.ptr[i]..at.ptr[i + 1]]).map(|&j| j as usize);
+    let mut count = 0u32;
+    for i in 0..n {
+        if agg[i] == FREE && neighbours(i).all(|j| agg[j] == FREE) {
+            agg[i] = count;
+            for j in neighbours(i) {
+                agg[j] = count;
+            }
+            count += 1;
+        }
+    }
+    let first = agg.clone();
+    for i in 0..n {
+        if agg[i] == FREE
+            && let Some(j) = neighbours(i).find(|&j| first[j] != FREE)
+        {
+            agg[i] = first[j];
+        }
+    }
+    for i in 0..n {
+        if agg[i] == FREE {
+            agg[i] = count;
+            for j in neighbours(i) {
+                if agg[j] == FREE {
+                    agg[j] = count;
+                }
+            }
+            count += 1;
+        }
+    }
+    (agg, count as usize)
+}
+
+/// The pattern of `Q^T A Q` and the slot of each entry of `a` in it.
+fn galerkin_pattern(a: &Pattern, agg: &[u32], n_coarse: usize) -> (Pattern, Vec<u32>) {
+    let n = a.n();
+    // Fine rows grouped by aggregate.
+    let mut start = vec![0usize; n_coarse + 1];
+    for &g in agg {
+        start[g as usize + 1] += 1;
+    }
+    for g in 0..n_coarse {
+        start[g + 1] += start[g];
+    }
+    let mut fill = start.clone();
+    let mut rows = vec![0u32; n];
+    for (i, &g) in agg.iter().enumerate() {
+        rows[fill[g as usize]] = i as u32;
+        fill[g as usize] += 1;
+    }
+    let mut ptr = Vec::with_capacity(n_coarse + 1);
+    let mut idx: Vec<u32> = Vec::new();
+    let mut diag = Vec::with_capacity(n_coarse);
+    let mut to_coarse = vec![0u32; a.idx.len()];
+    ptr.push(0);
+    let mut columns: Vec<u32> = Vec::new();
+    for g in 0..n_coarse {
+        columns.clear();
+        for &i in &rows[start[g]..start[g + 1]] {
+            let i = i as usize;
+            columns.extend(a.idx[a.ptr[i]..a.ptr[i + 1]].iter().map(|&j| agg[j as usize]));
+        }
+        columns.sort_unstable();
+        columns.dedup();
+        let base = idx.len();
+        idx.extend_from_slice(&columns);
+        diag.push(base + columns.binary_search(&(g as u32)).expect("diagonal"));
+        for &i in &rows[start[g]..start[g + 1]] {
+            let i = i as usize;
+            for k in a.ptr[i]..a.ptr[i + 1] {
+                let c = agg[a.idx[k] as usize];
+                to_coarse[k] = (base + columns.binary_search(&c).expect("coarse column")) as u32;
+            }
+        }
+        ptr.push(idx.len());
+    }
+    (Pattern { ptr, idx, diag }, to_coarse)
+}
+
+/// A dense LU with partial pivoting, row-major.
+#[derive(Debug, Clone)]
+struct DenseLu {
+    n: usize,
+    lu: Vec<f64>,
+    perm: Vec<usize>,
+}
+
+impl DenseLu {
+    fn new(n: usize, mut lu: Vec<f64>) -> Self {
+        let mut perm: Vec<usize> = (0..n).collect();
+        for k in 0..n {
+            let p = (k..n).max_by(|&i, &j| lu[i * n + k].abs().total_cmp(&lu[j * n + k].abs())).expect("k < n");
+            if p != k {
+                for c in 0..n {
+                    lu.swap(k * n + c, p * n + c);
+                }
+                perm.swap(k, p);
+            }
+            let pivot = lu[k * n + k];
+            if pivot == 0.0 {
+                continue;
+            }
+            let (top, bottom) = lu.split_at_mut((k + 1) * n);
+            let row_k = &top[k * n..];
+            for row in bottom.chunks_exact_mut(n) {
+                let l = row[k] / pivot;
+                row[k] = l;
+                if l != 0.0 {
+                    for c in k + 1..n {
+                        row[c] -= l * row_k[c];
+                    }
+                }
+            }
+        }
+        Self { n, lu, perm }
+    }
+
+    /// `x = A^{-1} b` (or `A^{-T} b`), in place.
+    fn solve(&self, x: &mut [f64], transpose: bool) {
+        let (n, lu) = (self.n, &self.lu);
+        let div = |a: f64, p: f64| if p == 0.0 { 0.0 } else { a / p };
+        if !transpose {
+            // P A = L U: solve L y = P b, U x = y.
+            let mut y: Vec<f64> = self.perm.iter().map(|&p| x[p]).collect();
+            for i in 0..n {
+                let s: f64 = (0..i).map(|j| lu[i * n + j] * y[j]).sum();
+                y[i] -= s;
+            }
+            for i in (0..n).rev() {
+                let s: f64 = (i + 1..n).map(|j| lu[i * n + j] * y[j]).sum();
+                y[i] = div(y[i] - s, lu[i * n + i]);
+            }
+            x.copy_from_slice(&y);
+        } else {
+            // A^T = U^T L^T P: solve U^T z = b, L^T w = z, x = P^T w.
+            let mut z = x.to_vec();
+            for i in 0..n {
+                z[i] = div(z[i], lu[i * n + i]);
+                let zi = z[i];
+                for j in i + 1..n {
+                    z[j] -= lu[i * n + j] * zi;
+                }
+            }
+            for i in (0..n).rev() {
+                let zi = z[i];
+                for j in 0..i {
+                    z[j] -= lu[i * n + j] * zi;
+                }
+            }
+            for (i, &p) in self.perm.iter().enumerate() {
+                x[p] = z[i];
+            }
+        }
+    }
+}
+
+/// The numbers of one policy on every level, and scratch space.
+#[derive(Debug, Clone)]
+pub(crate) struct Numeric {
+    a: Vec<Vec<f64>>,
+    at: Vec<Vec<f64>>,
+    inv_diag: Vec<Vec<f64>>,
+    lu: Option<DenseLu>,
+    work: Vec<Work>,
+}
+
+#[derive(Debug, Clone)]
+struct Work {
+    x: Vec<f64>,
+    b: Vec<f64>,
+    r: Vec<f64>,
+}
+
+impl Numeric {
+    pub(crate) fn new(h: &Hierarchy) -> Self {
+        let nnz = |l: &Level| l.a.idx.len();
+        Self {
+            a: h.levels.iter().map(|l| vec![0.0; nnz(l)]).collect(),
+            at: h.levels.iter().map(|l| vec![0.0; nnz(l)]).collect(),
+            inv_diag: h.levels.iter().map(|l| vec![0.0; l.n()]).collect(),
+            lu: None,
+            work: h
+                .levels
+                .iter()
+                .map(|l| Work { x: vec![0.0; l.n()], b: vec![0.0; l.n()], r: vec![0.0; l.n()] })
+                .collect(),
+        }
+    }
+
+    /// Fills in `A = I - gamma P_pi` for `policy` on every level.
+    pub(crate) fn assemble(&mut self, h: &Hierarchy, mdp: &TabularMdp, policy: &Policy) {
+        let gamma = h.gamma;
+        let level0 = &h.levels[0];
+        let a0 = &mut self.a[0];
+        a0.iter_mut().for_each(|v| *v = 0.0);
+        for s in 0..level0.n() {
+            a0[level0.a.diag[s]] = 1.0;
+            let block = mdp.block(s);
+            let slots = &h.slots[h.starts[s]..h.starts[s + 1]];
+            policy.for_each_action(s, |action, pa| {
+                let g = gamma * pa;
+                for (&slot, &p) in slots.iter().zip(block.row(action)) {
+                    a0[slot as usize] -= g * p;
+                }
+            });
+        }
+        for l in 0..h.levels.len() {
+            let level = &h.levels[l];
+            if l > 0 {
+                let (fine, coarse) = self.a.split_at_mut(l);
+                let c = &mut coarse[0];
+                c.iter_mut().for_each(|v| *v = 0.0);
+                for (&slot, &v) in h.levels[l - 1].to_coarse.iter().zip(&fine[l - 1]) {
+                    c[slot as usize] += v;
+                }
+            }
+            let (a, at) = (&self.a[l], &mut self.at[l]);
+            for (&slot, &v) in level.to_t.iter().zip(a) {
+                at[slot as usize] = v;
+            }
+            for (d, &k) in self.inv_diag[l].iter_mut().zip(&level.a.diag) {
+                *d = 1.0 / a[k];
+            }
+        }
+        let last = h.levels.len() - 1;
+        let coarsest = &h.levels[last];
+        let n = coarsest.n();
+        self.lu = (n <= DENSE_MAX).then(|| {
+            let mut dense = vec![0.0; n * n];
+            for i in 0..n {
+                for k in coarsest.a.ptr[i]..coarsest.a.ptr[i + 1] {
+                    dense[i * n + coarsest.a.idx[k] as usize] = self.a[last][k];
+                }
+            }
+            DenseLu::new(n, dense)
+        });
+    }
+
+    /// `out = b - M x` at level `l`.
+    fn residual(&self, h: &Hierarchy, l: usize, side: Side, b: &[f64], x: &[f64], out: &mut [f64]) {
+        let (p, v) = self.matrix(h, l, side);
+        for (i, o) in out.iter_mut().enumerate().take(p.n()) {
+            let (lo, hi) = (p.ptr[i], p.ptr[i + 1]);
+            *o = b[i] - row_dot(&p.idx[lo..hi], &v[lo..hi], x);
+        }
+    }
+
+    /// `out = M x` at level `l`.
+    fn apply(&self, h: &Hierarchy, l: usize, side: Side, x: &[f64], out: &mut [f64]) {
+        let (p, v) = self.matrix(h, l, side);
+        for (i, o) in out.iter_mut().enumerate().take(p.n()) {
+            let (lo, hi) = (p.ptr[i], p.ptr[i + 1]);
+            *o = row_dot(&p.idx[lo..hi], &v[lo..hi], x);
+        }
+    }
+
+    fn matrix<'a>(&'a self, h: &'a Hierarchy, l: usize, side: Side) -> (&'a Pattern, &'a [f64]) {
+        match side {
+            Side::Values => (&h.levels[l].a, &self.a[l]),
+            Side::Visitation => (&h.levels[l].at, &self.at[l]),
+        }
+    }
+
+    /// One Gauss-Seidel sweep on `M x = b` at level `l`.
+    fn smooth(&self, h: &Hierarchy, l: usize, side: Side, b: &[f64], x: &mut [f64], forward: bool) {
+        let (p, v) = self.matrix(h, l, side);
+        let inv = &self.inv_diag[l];
+        let n = p.n();
+        // Two interleaved halves: two chains of updates that rarely depend on each other,
+        // so that the processor overlaps them (see the sweeps of value iteration).
+        let half = n / 2;
+        if forward {
+            for i in 0..half {
+                relax(p, v, inv, b, x, i);
+                relax(p, v, inv, b, x, i + half);
+            }
+            for i in 2 * half..n {
+                relax(p, v, inv, b, x, i);
+            }
+        } else {
+            for i in (2 * half..n).rev() {
+                relax(p, v, inv, b, x, i);
+            }
+            for i in (0..half).rev() {
+                relax(p, v, inv, b, x, i + half);
+                relax(p, v, inv, b, x, i);
+            }
+        }
+    }
+
+    /// `x = K b`, one V-cycle from zero, at level 0. Uses the work space of levels >= 1.
+    fn precondition(&mut self, h: &Hierarchy, level: usize, side: Side, b: &[f64], x: &mut [f64]) {
+        let mut work = std::mem::take(&mut self.work);
+        x.iter_mut().for_each(|v| *v = 0.0);
+        self.cycle(h, level, side, b, x, &mut work[level..]);
+        self.work = work;
+    }
+
+    fn cycle(&self, h: &Hierarchy, l: usize, side: Side, b: &[f64], x: &mut [f64], work: &mut [Work]) {
+        let last = h.levels.len() - 1;
+        if l == last {
+            match &self.lu {
+                Some(lu) => {
+                    x.copy_from_slice(b);
+                    lu.solve(x, side == Side::Visitation);
+                }
+                None => {
+                    for sweep in 0..8 {
+                        self.smooth(h, l, side, b, x, sweep % 2 == 0);
+                    }
+                }
+            }
+            return;
+        }
+        for sweep in 0..SWEEPS {
+            self.smooth(h, l, side, b, x, sweep % 2 == 0);
+        }
+        let (here, below) = work.split_at_mut(1);
+        let r = &mut here[0].r;
+        self.residual(h, l, side, b, x, r);
+        let coarse = &mut below[0];
+        coarse.b.iter_mut().for_each(|v| *v = 0.0);
+        for (&g, &ri) in h.levels[l].agg.iter().zip(r.iter()) {
+            coarse.b[g as usize] += ri;
+        }
+        let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
+        cx.iter_mut().for_each(|v| *v = 0.0);
+        self.cycle(h, l + 1, side, &cb, &mut cx, below);
+        for (xi, &g) in x.iter_mut().zip(&h.levels[l].agg) {
+            *xi += OVER_CORRECTION * cx[g as usize];
+        }
+        below[0].x = cx;
+        below[0].b = cb;
+        for sweep in 0..SWEEPS {
+            self.smooth(h, l, side, b, x, sweep % 2 == 1);
+        }
+    }
+
+    /// `out = b - M x` at level 0.
+    pub(crate) fn residual0(&self, h: &Hierarchy, side: Side, b: &[f64], x: &[f64], out: &mut [f64]) {
+        self.residual(h, 0, side, b, x, out);
+    }
+
+    /// Restarted GMRES on `M x = b`, right-preconditioned by the V-cycle, from `x`; stops
+    /// when the (recurrence) 2-norm of the residual is at most `target` or after
+    /// `max_iterations` inner iterations. Returns the inner iterations done.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn gmres(
+        &mut self,
+        h: &Hierarchy,
+        level: usize,
+        side: Side,
+        b: &[f64],
+        x: &mut [f64],
+        target: f64,
+        max_iterations: usize,
+    ) -> usize {
+        let n = b.len();
+        let m = RESTART;
+        let mut basis: Vec<Vec<f64>> = Vec::with_capacity(m + 1);
+        let mut z = vec![0.0; n];
+        let mut w = vec![0.0; n];
+        let mut done = 0;
+        while done < max_iterations {
+            let mut r = vec![0.0; n];
+            self.residual(h, level, side, b, x, &mut r);
+            let beta = norm2(&r);
+            if beta <= target || beta == 0.0 {
+                break;
+            }
+            r.iter_mut().for_each(|v| *v /= beta);
+            basis.clear();
+            basis.push(r);
+            let mut hess = vec![vec![0.0; m]; m + 1];
+            let (mut cs, mut sn) = (vec![0.0; m], vec![0.0; m]);
+            let mut g = vec![0.0; m + 1];
+            g[0] = beta;
+            let mut k = 0;
+            while k < m && done < max_iterations {
+                self.precondition(h, level, side, &basis[k], &mut z);
+                self.apply(h, level, side, &z, &mut w);
+                for (j, v) in basis.iter().enumerate() {
+                    let hj = dot(&w, v);
+                    hess[j][k] = hj;
+                    w.iter_mut().zip(v).for_each(|(wi, vi)| *wi -= hj * vi);
+                }
+                let hk = norm2(&w);
+                hess[k + 1][k] = hk;
+                for j in 0..k {
+                    let t = cs[j] * hess[j][k] + sn[j] * hess[j + 1][k];
+                    hess[j + 1][k] = -sn[j] * hess[j][k] + cs[j] * hess[j + 1][k];
+                    hess[j][k] = t;
+                }
+                let (a, bb) = (hess[k][k], hess[k + 1][k]);
+                let rho = a.hypot(bb);
+                (cs[k], sn[k]) = if rho == 0.0 { (1.0, 0.0) } else { (a / rho, bb / rho) };
+                hess[k][k] = rho;
+                hess[k + 1][k] = 0.0;
+                g[k + 1] = -sn[k] * g[k];
+                g[k] *= cs[k];
+                k += 1;
+                done += 1;
+                let estimate = g[k].abs();
+                if estimate <= target || hk == 0.0 {
+                    break;
+                }
+                basis.push(w.iter().map(|v| v / hk).collect());
+            }
+            // y = H^{-1} g, x += K (V y).
+            let mut y = g[..k].to_vec();
+            for i in (0..k).rev() {
+                let s: f64 = (i + 1..k).map(|j| hess[i][j] * y[j]).sum();
+                y[i] = if hess[i][i] == 0.0 { 0.0 } else { (y[i] - s) / hess[i][i] };
+            }
+            let mut u = vec![0.0; n];
+            for (v, &yi) in basis.iter().zip(&y) {
+                u.iter_mut().zip(v).for_each(|(ui, vi)| *ui += yi * vi);
+            }
+            self.precondition(h, level, side, &u, &mut z);
+            x.iter_mut().zip(&z).for_each(|(xi, zi)| *xi += zi);
+            if g[k].abs() <= target {
+                break;
+            }
+        }
+        done
+    }
+}
+
+/// One Gauss-Seidel update of row `i`.
+#[inline(always)]
+fn relax(p: &Pattern, v: &[f64], inv: &[f64], b: &[f64], x: &mut [f64], i: usize) {
+    let (lo, hi) = (p.ptr[i], p.ptr[i + 1]);
+    let s = b[i] - row_dot(&p.idx[lo..hi], &v[lo..hi], x);
+    x[i] += s * inv[i];
+}
+
+/// `sum_k val[k] x[idx[k]]` with two accumulators (a shorter chain of dependent adds).
+#[inline(always)]
+fn row_dot(idx: &[u32], val: &[f64], x: &[f64]) -> f64 {
+    let (mut a0, mut a1) = (0.0, 0.0);
+    let (pairs, rest) = idx.as_chunks::<2>();
+    let (vpairs, vrest) = val.as_chunks::<2>();
+    for (i, v) in pairs.iter().zip(vpairs) {
+        a0 += v[0] * x[i[0] as usize];
+        a1 += v[1] * x[i[1] as usize];
+    }
+    if let (Some(&i), Some(&v)) = (rest.first(), vrest.first()) {
+        a0 += v * x[i as usize];
+    }
+    a0 + a1
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn norm2(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}

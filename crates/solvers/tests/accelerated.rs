@@ -1,0 +1,58 @@
+//! Value iteration with multigrid Newton steps (MDPs of at least
+//! `ACCELERATION_MIN_STATES` states) against policy iteration, the exact oracle.
+
+use envs_gridworld::{Gridworld, GridworldConfig};
+use mdp_core::{Evaluator, policy_reward};
+use solvers::{ACCELERATION_MIN_STATES, Planner, PolicyIteration, ValueIteration};
+
+#[test]
+fn accelerated_value_iteration_is_certified() {
+    let config = GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() };
+    for seed in 0..2 {
+        let world = Gridworld::new(&config, seed).unwrap();
+        let mdp = world.mdp();
+        assert!(mdp.n_states() >= ACCELERATION_MIN_STATES);
+        let other = Gridworld::new(&config, seed + 10).unwrap();
+        // The true reward, and a mixed-sign one like those of the IRL loop.
+        let mixed: Vec<f64> = world.true_weights().iter().zip(other.true_weights()).map(|(a, b)| a - b).collect();
+        for w in [world.true_weights().to_vec(), mixed] {
+            let reward = world.features().reward(&w).unwrap();
+            let scale = reward.max_abs() / (1.0 - mdp.gamma());
+            let exact = PolicyIteration::default().plan(mdp, &reward, None).unwrap();
+            let evaluator = Evaluator::new(mdp).unwrap();
+            for tolerance in [1e-3, 1e-6] {
+                let vi = ValueIteration { tolerance, ..ValueIteration::default() };
+                let plan = vi.plan(mdp, &reward, None).unwrap();
+                assert!(plan.suboptimality <= tolerance * scale, "seed {seed}: bound {}", plan.suboptimality);
+                let v_pi = evaluator.factorize(&plan.policy).unwrap().values_for(&policy_reward(&reward, &plan.policy));
+                for (s, ((v_star, v_pi), v)) in exact.values.iter().zip(&v_pi).zip(&plan.values).enumerate() {
+                    let loss = v_star - v_pi;
+                    assert!(loss >= -1e-10 * scale && loss <= plan.suboptimality + 1e-10 * scale, "state {s}: {loss}");
+                    assert!((v - v_star).abs() <= tolerance * scale, "state {s}: value {v} against {v_star}");
+                }
+                // Bound to the MDP, the planner answers the same, to the bit.
+                let mut prepared = vi.prepare(mdp).unwrap();
+                for _ in 0..2 {
+                    let again = prepared.plan(&reward, None).unwrap();
+                    assert_eq!(again.policy, plan.policy);
+                    assert_eq!(again.values, plan.values);
+                    assert_eq!(again.iterations, plan.iterations);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn the_default_preparation_forwards_to_plan() {
+    let config = GridworldConfig { size: 16, macrocell: 4, ..GridworldConfig::default() };
+    let world = Gridworld::new(&config, 3).unwrap();
+    let reward = world.features().reward(world.true_weights()).unwrap();
+    let pi = PolicyIteration::default();
+    let direct = pi.plan(world.mdp(), &reward, None).unwrap();
+    let prepared = pi.prepare(world.mdp()).unwrap().plan(&reward, None).unwrap();
+    assert_eq!(prepared.policy, direct.policy);
+    assert_eq!(prepared.values, direct.values);
+    let vi = ValueIteration { max_iterations: 0, ..ValueIteration::default() };
+    assert!(vi.prepare(world.mdp()).is_err());
+}

@@ -1,0 +1,205 @@
+//! `cargo xtask bench --vs-python`: the apprenticeship loop against a numpy/scipy
+//! reference doing the same work on the same file (issue #7).
+//!
+//! 1. `cargo build --release`, then `apprentice gridworld --seed 1 --out
+//!    target/bench/grid.json` (the paper's 128 x 128 gridworld).
+//! 2. A virtual environment in `target/bench/venv` (`python3 -m venv`, then `pip install
+//!    numpy scipy pymdptoolbox`); without `python3`, or if numpy and scipy do not
+//!    install, the comparison is skipped with a message. pymdptoolbox is optional.
+//! 3. The reference, written from [`REFERENCE`] to `target/bench/reference.py`: exact
+//!    expert (value iteration for the file's weights, `mu_E` by a sparse LU), then 30
+//!    projection iterations (Sec. 3.1), each one value iteration from zero values,
+//!    stopped by pymdptoolbox's rule (span of the change below `0.01 (1 - gamma) /
+//!    gamma`), and exact feature expectations by `scipy.sparse.linalg.splu`.
+//! 4. Both run as whole processes (file loading included) on the same file: ours three
+//!    times (the median is reported), the reference once. Printed: each time, the
+//!    ratio, and both final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30
+//!    iterations (ours: the last `iterations[].t` of `apprentice learn --json`).
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+/// The numpy/scipy reference: plain, vectorised numpy and scipy's sparse LU.
+pub const REFERENCE: &str = r#"
+"""Reference for `cargo xtask bench --vs-python` (written by xtask/src/bench.rs).
+
+Usage: python reference.py grid.json iterations
+Prints one JSON line: seconds (inside the process), t_scaled = (1 - gamma) ||mu_E - mu_bar||
+after the last iteration, total value-iteration sweeps, whether pymdptoolbox was found.
+"""
+import json
+import sys
+import time
+
+start = time.perf_counter()
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+try:
+    from mdptoolbox.util import getSpan as span
+    HAVE_MDPTOOLBOX = True
+except Exception:  # noqa: BLE001 - any import failure means "not available"
+    HAVE_MDPTOOLBOX = False
+
+    def span(x):
+        return x.max() - x.min()
+
+path, iterations = sys.argv[1], int(sys.argv[2])
+with open(path) as f:
+    data = json.load(f)
+S, A, gamma = data["states"], data["actions"], data["discount"]
+D = np.asarray(data["initial"], dtype=float)
+tr = np.asarray(data["transitions"], dtype=float)
+s, a, s2, p = tr[:, 0].astype(np.int64), tr[:, 1].astype(np.int64), tr[:, 2].astype(np.int64), tr[:, 3]
+P = [sp.csr_matrix((p[a == k], (s[a == k], s2[a == k])), shape=(S, S)) for k in range(A)]
+phi = np.asarray(data["features"], dtype=float)
+w_true = np.asarray(data["reward_weights"], dtype=float)
+sweeps = 0
+
+
+def value_iteration(R):
+    """pymdptoolbox's ValueIteration loop (Jacobi Bellman backups from V = 0) and its
+    stopping rule: span(V_{n+1} - V_n) < epsilon (1 - gamma) / gamma, epsilon = 0.01."""
+    global sweeps
+    thresh = 0.01 * (1.0 - gamma) / gamma
+    V = np.zeros(S)
+    while True:
+        Q = np.stack([R + gamma * (P[k] @ V) for k in range(A)])
+        V_new = Q.max(axis=0)
+        sweeps += 1
+        done = span(V_new - V) < thresh
+        V = V_new
+        if done:
+            return Q.argmax(axis=0)
+
+
+def feature_expectations(policy):
+    """mu = phi^T d with (I - gamma P_pi^T) d = D, by a sparse LU."""
+    rows = [P[k][policy == k] for k in range(A)]
+    order = np.concatenate([np.flatnonzero(policy == k) for k in range(A)])
+    P_pi = sp.vstack(rows).tocsr()
+    P_pi = P_pi[np.argsort(order)]
+    M = (sp.identity(S, format="csc") - gamma * P_pi.T.tocsc()).tocsc()
+    d = spla.splu(M).solve(D)
+    return phi.T @ d
+
+
+mu_e = feature_expectations(value_iteration(phi @ w_true))
+rng = np.random.default_rng(0)
+mu_bar = feature_expectations(rng.integers(0, A, size=S))
+w = mu_e - mu_bar
+for _ in range(iterations):
+    unit = w / np.linalg.norm(w)
+    mu = feature_expectations(value_iteration(phi @ unit))
+    d = mu - mu_bar
+    alpha = np.clip(d @ (mu_e - mu_bar) / (d @ d), 0.0, 1.0)
+    mu_bar = mu_bar + alpha * d
+    w = mu_e - mu_bar
+t = np.linalg.norm(w)
+print(json.dumps({"seconds": time.perf_counter() - start, "t_scaled": (1 - gamma) * t,
+                  "sweeps": sweeps, "pymdptoolbox": HAVE_MDPTOOLBOX}))
+"#;
+
+/// Projection iterations of the comparison.
+const ITERATIONS: usize = 30;
+
+fn run(command: &mut Command, what: &str) -> Result<String, String> {
+    let out = command.output().map_err(|e| format!("{what}: {e}"))?;
+    if !out.status.success() {
+        return Err(format!("{what} failed ({}): {}", out.status, String::from_utf8_lossy(&out.stderr).trim()));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+fn median(mut x: Vec<f64>) -> f64 {
+    x.sort_by(f64::total_cmp);
+    x[x.len() / 2]
+}
+
+/// Runs the comparison from the workspace `root` and prints the table; skips (with a
+/// message, returning `Ok`) when Python or its packages are not available.
+pub fn vs_python(root: &Path) -> Result<(), String> {
+    let python = match Command::new("python3").arg("--version").output() {
+        Ok(out) if out.status.success() => "python3",
+        _ => {
+            println!("bench --vs-python: skipped, python3 is not installed");
+            return Ok(());
+        }
+    };
+    let bench = root.join("target").join("bench");
+    std::fs::create_dir_all(&bench).map_err(|e| format!("{}: {e}", bench.display()))?;
+
+    run(Command::new("cargo").args(["build", "--release", "--bin", "apprentice"]).current_dir(root), "cargo build")?;
+    let apprentice = root.join("target").join("release").join("apprentice");
+    let grid = bench.join("grid.json");
+    run(Command::new(&apprentice).args(["gridworld", "--seed", "1", "--out"]).arg(&grid), "apprentice gridworld")?;
+
+    let venv = bench.join("venv");
+    let venv_python = venv.join("bin").join("python");
+    if !venv_python.exists() {
+        if let Err(e) = run(Command::new(python).args(["-m", "venv"]).arg(&venv), "python3 -m venv") {
+            println!("bench --vs-python: skipped, no virtual environment: {e}");
+            return Ok(());
+        }
+    }
+    let pip = |packages: &[&str]| {
+        run(Command::new(&venv_python).args(["-m", "pip", "install", "--quiet"]).args(packages), "pip install")
+    };
+    if let Err(e) = pip(&["numpy", "scipy"]) {
+        println!("bench --vs-python: skipped, numpy and scipy did not install: {e}");
+        return Ok(());
+    }
+    if let Err(e) = pip(&["pymdptoolbox"]) {
+        println!("bench --vs-python: pymdptoolbox did not install ({e}); the reference uses numpy and scipy alone");
+    }
+    let script = bench.join("reference.py");
+    std::fs::write(&script, REFERENCE).map_err(|e| format!("{}: {e}", script.display()))?;
+
+    let gamma = {
+        let text = std::fs::read_to_string(&grid).map_err(|e| format!("{}: {e}", grid.display()))?;
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", grid.display()))?;
+        value["discount"].as_f64().ok_or("grid.json has no discount")?
+    };
+    let iterations = ITERATIONS.to_string();
+    let mut ours = Vec::new();
+    let mut ours_t = f64::NAN;
+    for _ in 0..3 {
+        let started = Instant::now();
+        let out = run(
+            Command::new(&apprentice)
+                .args(["learn", "--mdp"])
+                .arg(&grid)
+                .args(["--exact-expert", "--method", "projection", "--epsilon", "0", "--json"])
+                .args(["--max-iterations", &iterations]),
+            "apprentice learn",
+        )?;
+        ours.push(started.elapsed().as_secs_f64());
+        let value: serde_json::Value = serde_json::from_str(&out).map_err(|e| format!("apprentice learn: {e}"))?;
+        let t = value["iterations"].as_array().and_then(|it| it.last()).and_then(|it| it["t"].as_f64());
+        ours_t = (1.0 - gamma) * t.ok_or("apprentice learn: no iterations[].t")?;
+    }
+    let started = Instant::now();
+    let out = run(Command::new(&venv_python).arg(&script).arg(&grid).arg(&iterations), "reference.py")?;
+    let reference_seconds = started.elapsed().as_secs_f64();
+    let reference: serde_json::Value =
+        serde_json::from_str(out.trim()).map_err(|e| format!("reference.py printed {out:?}: {e}"))?;
+    let reference_t = reference["t_scaled"].as_f64().ok_or("reference.py: no t_scaled")?;
+    let ours_seconds = median(ours.clone());
+
+    println!("128 x 128 gridworld (seed 1), exact expert, projection, {ITERATIONS} iterations, whole processes:");
+    println!("| run | seconds | (1 - gamma) t after {ITERATIONS} iterations |");
+    println!("|---|---:|---:|");
+    println!(
+        "| apprentice learn (median of 3: {}) | {ours_seconds:.3} | {ours_t:.4e} |",
+        ours.iter().map(|t| format!("{t:.3}")).collect::<Vec<_>>().join(", ")
+    );
+    println!(
+        "| numpy/scipy reference (pymdptoolbox rule{}, {} sweeps) | {reference_seconds:.3} | {reference_t:.4e} |",
+        if reference["pymdptoolbox"].as_bool() == Some(true) { ", its getSpan" } else { ", no pymdptoolbox" },
+        reference["sweeps"]
+    );
+    println!("ratio (reference / ours): {:.1}x", reference_seconds / ours_seconds);
+    Ok(())
+}
