@@ -149,7 +149,9 @@ fn certify(
     problem: &'static str,
     iteration: Option<usize>,
 ) -> Result<()> {
-    let gap = upper - lower;
+    // The bounds bracket the optimum up to rounding: a lower bound above the upper one
+    // by more than the tolerance is as suspect as a wide bracket.
+    let gap = (upper - lower).abs();
     if gap <= CERTIFICATE_TOLERANCE {
         Ok(())
     } else {
@@ -232,7 +234,8 @@ pub(crate) fn max_margin_with(
     certify((lower, upper), solved.status, PROBLEM, iteration)?;
     // w = 0 is feasible with t = 0, so t* >= 0: a negative t is solver round-off.
     // (`+ 0.0` turns a -0 into 0.)
-    Ok(Margin { w, t: t.clamp(lower, upper) * scale + 0.0 })
+    // Rounding can order a tight bracket the wrong way by an ulp.
+    Ok(Margin { w, t: t.clamp(lower.min(upper), lower.max(upper)) * scale + 0.0 })
 }
 
 /// The point of the convex hull of `mus` closest to `mu_expert` (Sec. 3, after
@@ -540,6 +543,14 @@ fn null_vector(a: &mut [f64], m: usize, s: usize) -> Vec<f64> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_bracket_inverted_by_rounding_is_accepted_and_a_wrong_one_is_not() {
+        // Seen on a 128x128 instance: lower = 2.073230632363944 > upper = 2.0732306323639436.
+        let (lower, upper) = (2.073230632363944, 2.0732306323639436);
+        assert!(certify((lower, upper), SolverStatus::Solved, "test", Some(1)).is_ok());
+        assert!(certify((upper + 1e-3, upper), SolverStatus::Solved, "test", Some(1)).is_err());
+    }
+
     use super::*;
     use rand::{RngExt, SeedableRng, rngs::StdRng};
 
