@@ -104,3 +104,17 @@ pub use learn::{
     Config, Iteration, LearnedMixture, Method, Outcome, Termination, apprenticeship, apprenticeship_observed,
     best_policy,
 };
+
+// Beyond the paper (issue #8): LPAL (the dual LP of Sec. 6), MWAL and MaxEnt IRL.
+mod beyond;
+mod lpal;
+mod maxent;
+mod mwal;
+
+pub use beyond::{
+    BeyondIteration, BeyondMethod, BeyondOutcome, GameValue, complement_expectations, game_margin,
+    split_signed_weights, with_complements,
+};
+pub use lpal::{LpalConfig, LpalSolution, lpal, lpal_solution};
+pub use maxent::{MaxEntConfig, SOFT_MAX_ITERATIONS, SoftPlan, maxent, soft_plan};
+pub use mwal::{MWAL_MAX_ITERATIONS, MwalConfig, mwal, mwal_iterations, mwal_regret_bound};
