@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use experiments::fig3::{self, Fig3Config, Fig3Run};
 use experiments::fig4::{self, Fig4Config, Fig4Run};
+use experiments::fig4_methods::{self, Fig4MethodsConfig, Fig4MethodsRun};
 use rayon::prelude::*;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -25,6 +26,9 @@ pub enum Only {
     Fig3,
     /// Figure 4: performance against the number of expert trajectories.
     Fig4,
+    /// Figure 4 with the methods beyond the paper (LPAL, MWAL, MaxEnt); slow at the
+    /// paper's scale, so only made when asked for.
+    Fig4Methods,
 }
 
 /// `--shard I/N`: only the runs whose index is `I` modulo `N`.
@@ -108,6 +112,20 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
             eprintln!("fig4: wrote fig4.csv, fig4.svg, fig4.png in {}", out.display());
         }
         timings.push(("fig4", t.elapsed().as_secs_f64()));
+    }
+    if args.only == Some(Only::Fig4Methods) {
+        let t = Instant::now();
+        let config = if args.quick { Fig4MethodsConfig::quick() } else { Fig4MethodsConfig::paper() };
+        let total = config.base.instances;
+        let runs = run_missing("fig4-methods", &config, total, args.shard, &store, |i| fig4_methods::run(&config, i))?;
+        if let Some(runs) = complete::<Fig4MethodsRun>(runs, total, "fig4-methods") {
+            let rows = fig4_methods::summarize(&config, &runs);
+            let lines = rows.iter().map(|r| format!("{},{},{},{},{}", r.method, r.m, r.mean, r.stderr, r.instances));
+            write_table(&out, "fig4-methods", "method,m,mean,stderr,instances", lines)?;
+            plot::fig4_methods(&out, &rows, &config)?;
+            eprintln!("fig4-methods: wrote fig4-methods.csv, .svg, .png in {}", out.display());
+        }
+        timings.push(("fig4-methods", t.elapsed().as_secs_f64()));
     }
     let parts: Vec<String> = timings.iter().map(|(name, s)| format!("{name} {s:.1} s")).collect();
     eprintln!("total {:.1} s ({})", started.elapsed().as_secs_f64(), parts.join(", "));

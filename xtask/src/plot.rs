@@ -6,6 +6,7 @@ use std::sync::Once;
 
 use experiments::fig3::{Fig3Config, Fig3Row};
 use experiments::fig4::{Fig4Config, Fig4Row};
+use experiments::fig4_methods::Fig4MethodsConfig;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -167,4 +168,21 @@ pub fn fig4(dir: &Path, rows: &[Fig4Row], config: &Fig4Config) -> Result<(), Str
         log_x: true,
     };
     write_both(dir, "fig4", &axes, &curves(&experiments::fig4::METHODS[..6], points))
+}
+
+/// Figure 4 extended: the expert and the methods beyond the paper, same axes.
+pub fn fig4_methods(dir: &Path, rows: &[Fig4Row], config: &Fig4MethodsConfig) -> Result<(), String> {
+    let points = rows.iter().map(|r| (r.method, r.m as f64, r.mean, r.stderr));
+    let base = &config.base;
+    let caption = format!(
+        "Figure 4, other methods: {}x{} gridworld, {} instances, mean and 1 s.e.",
+        base.size, base.size, base.instances
+    );
+    let axes = Axes {
+        caption: &caption,
+        x_desc: "Number of sampled expert trajectories m (log scale)",
+        y_desc: "Performance, (1-gamma) w* . mu(pi)",
+        log_x: true,
+    };
+    write_both(dir, "fig4-methods", &axes, &curves(&experiments::fig4_methods::METHODS, points))
 }
