@@ -10,6 +10,8 @@ use apprentice::output::write_atomically;
 use clap::{Args, Parser, Subcommand};
 use solvers::Planner;
 
+mod highway;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "apprentice",
@@ -32,6 +34,8 @@ enum Command {
     /// Apprenticeship learning (Sec. 3): max-margin or projection, from demonstrations
     /// or an exact expert.
     Learn(LearnArgs),
+    /// The driving simulator of Sec. 5.2: drive it yourself and learn from your drive.
+    Highway(highway::HighwayArgs),
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -166,6 +170,7 @@ fn main() -> ExitCode {
         Command::Gridworld(args) => gridworld(&args),
         Command::Sample(args) => sample(&args),
         Command::Learn(args) => learn(&args),
+        Command::Highway(args) => highway::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -26,6 +26,8 @@ pub enum Only {
     Fig3,
     /// Figure 4: performance against the number of expert trajectories.
     Fig4,
+    /// Table 1: the five driving styles of the highway simulator (Sec. 5.2).
+    Table1,
     /// Figure 4 with the methods beyond the paper (LPAL, MWAL, MaxEnt); slow at the
     /// paper's scale, so only made when asked for.
     Fig4Methods,
@@ -64,7 +66,7 @@ pub struct Args {
     /// it never overwrites the committed full-scale figures.
     #[arg(long)]
     quick: bool,
-    /// Make only one output.
+    /// Make only one output (fig4-methods is made only when asked for).
     #[arg(long, value_enum)]
     only: Option<Only>,
     /// Output directory (default docs/figures, or target/figures-quick with --quick).
@@ -112,6 +114,12 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
             eprintln!("fig4: wrote fig4.csv, fig4.svg, fig4.png in {}", out.display());
         }
         timings.push(("fig4", t.elapsed().as_secs_f64()));
+    }
+    // Table 1 is five runs of a different kind; under --shard only shard 0 makes it.
+    if args.only.is_none_or(|o| o == Only::Table1) && args.shard.is_none_or(|s| s.includes(0)) {
+        let t = Instant::now();
+        crate::table1::reproduce(&out, args.quick)?;
+        timings.push(("table1", t.elapsed().as_secs_f64()));
     }
     if args.only == Some(Only::Fig4Methods) {
         let t = Instant::now();

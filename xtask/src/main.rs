@@ -1,13 +1,15 @@
 //! `cargo xtask`: the project's automation (see `cargo xtask --help`).
 //!
-//! - `reproduce-figures`: the paper's Figures 3 and 4 from nothing (JSON Lines of
-//!   finished runs, CSV tables, SVG and PNG plots).
+//! - `reproduce-figures`: the paper's Figures 3 and 4 and Table 1 from nothing (JSON
+//!   Lines of finished runs, CSV tables, SVG and PNG plots, the highway's table,
+//!   picture and animations).
 //! - `bench`: the criterion benchmarks of the planners; `bench --vs-python` times the
 //!   CLI against a numpy/scipy reference on the same gridworld file.
 
 mod bench;
 mod figures;
 mod plot;
+mod table1;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,7 +25,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Regenerates Figures 3 and 4 of the paper into DIR (default docs/figures).
+    /// Regenerates Figures 3 and 4 and Table 1 of the paper into DIR (default docs/figures).
     ReproduceFigures(figures::Args),
     /// Runs the criterion benchmarks of the planners (crates/solvers/benches), or with
     /// --vs-python the side-by-side comparison with a numpy/scipy reference.

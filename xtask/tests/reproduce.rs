@@ -5,15 +5,20 @@
 use std::path::Path;
 use std::process::Command;
 
+/// Runs the quick Figures 3 and 4 (Table 1 has its own tests and takes a minute).
 fn reproduce(out: &Path, extra: &[&str], threads: &str) -> String {
-    let output = Command::new(env!("CARGO_BIN_EXE_xtask"))
-        .args(["reproduce-figures", "--quick", "--out", out.to_str().unwrap()])
-        .args(extra)
-        .env("RAYON_NUM_THREADS", threads)
-        .output()
-        .expect("xtask runs");
-    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
-    assert!(output.status.success(), "reproduce-figures failed: {stderr}");
+    let mut stderr = String::new();
+    for only in ["fig3", "fig4"] {
+        let output = Command::new(env!("CARGO_BIN_EXE_xtask"))
+            .args(["reproduce-figures", "--quick", "--only", only, "--out", out.to_str().unwrap()])
+            .args(extra)
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .expect("xtask runs");
+        let err = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "reproduce-figures failed: {err}");
+        stderr.push_str(&err);
+    }
     stderr
 }
 
@@ -41,7 +46,8 @@ fn shards_and_threads_do_not_change_the_numbers() {
     std::fs::create_dir_all(&merged).unwrap();
     std::fs::write(merged.join("runs.jsonl"), read(&a, "runs.jsonl") + &read(&b, "runs.jsonl")).unwrap();
     let stderr = reproduce(&merged, &[], "1");
-    assert!(stderr.contains("reusing 4 finished runs"), "{stderr}");
+    assert!(stderr.contains("fig3: reusing 4 finished runs"), "{stderr}");
+    assert!(stderr.contains("fig4: reusing 3 finished runs"), "{stderr}");
     assert!(!stderr.contains("runs to do"), "the merge computes nothing: {stderr}");
     assert_eq!(read(&merged, "fig3.csv"), read(&whole, "fig3.csv"));
     assert_eq!(read(&merged, "fig4.csv"), read(&whole, "fig4.csv"));

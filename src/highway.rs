@@ -1,0 +1,450 @@
+//! `apprentice highway`: drive the simulator of Sec. 5.2 yourself (a terminal game,
+//! or a script of actions), record the drive as a demonstration, and learn from it.
+//! See `docs/highway.md`.
+
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use apprentice::format::{self, DemosJson, TrajectoryJson};
+use apprentice::output::write_atomically;
+use clap::{Args, Subcommand};
+use envs_highway::render::{self, Frame, glyph};
+use envs_highway::{Highway, HighwayConfig, HighwayMdp, Lane, StateSpace};
+use experiments::table1::{self, Columns, Table1Config};
+
+use crate::{Failure, input, internal, print};
+
+/// `apprentice highway ...`.
+#[derive(Debug, Args)]
+pub struct HighwayArgs {
+    #[command(subcommand)]
+    command: HighwayCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum HighwayCommand {
+    /// Drive the highway in the terminal (or from a script) and record the drive as a
+    /// demonstration. Keys: 1-5 steer to offroad-left, left, middle, right,
+    /// offroad-right; Left/Right arrows (or a/d) one lane left or right; Esc, q or
+    /// Ctrl-C end the drive early (what was driven is saved).
+    Drive(DriveArgs),
+    /// Learn from a recorded drive (30 iterations of the projection method) and print
+    /// its Table 1 row.
+    Learn(LearnArgs),
+}
+
+#[derive(Debug, Args)]
+struct DriveArgs {
+    /// Output demonstrations file (the format of `apprentice learn --demos`, with the
+    /// features per step).
+    #[arg(long)]
+    out: PathBuf,
+    /// Length of the drive in seconds (10 ticks per second).
+    #[arg(long, default_value_t = 120.0, allow_negative_numbers = true)]
+    seconds: f64,
+    /// Read one action per tick (offroad-left, left, middle, right, offroad-right;
+    /// separated by whitespace, `#` starts a comment) instead of the keyboard. The
+    /// drive ends with the script or after --seconds, whichever is first.
+    #[arg(long)]
+    script: Option<PathBuf>,
+    /// Seed of the traffic.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(Debug, Args)]
+struct LearnArgs {
+    /// A demonstrations file recorded by `apprentice highway drive`.
+    #[arg(long)]
+    demo: PathBuf,
+    /// Print exactly one JSON object {"expert", "learned", "weights"} on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Write an animated GIF of the learned driver (30 s) to this file.
+    #[arg(long)]
+    render: Option<PathBuf>,
+    /// Planner calls of the learning loop (the paper's 30).
+    #[arg(long, default_value_t = 30)]
+    iterations: usize,
+    /// Seed of the random first policy, the Monte Carlo drives and the animation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Runs `apprentice highway ...`.
+pub fn run(args: &HighwayArgs) -> Result<(), Failure> {
+    match &args.command {
+        HighwayCommand::Drive(args) => drive(args),
+        HighwayCommand::Learn(args) => learn(args),
+    }
+}
+
+/// The longest drive accepted, seconds.
+const MAX_SECONDS: f64 = 3600.0;
+
+fn drive(args: &DriveArgs) -> Result<(), Failure> {
+    let config = HighwayConfig::default();
+    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= MAX_SECONDS) {
+        return Err(input(format!("--seconds {} is invalid: expected a duration in (0, {MAX_SECONDS}]", args.seconds)));
+    }
+    let ticks = ((args.seconds * config.hz).round() as usize).max(1);
+    check_writable(&args.out)?;
+    let space = StateSpace::new(&config).map_err(internal)?;
+    let mut sim = Highway::new(&config, args.seed).map_err(internal)?;
+    let mut record = Record::default();
+    match &args.script {
+        Some(path) => {
+            let script = read_script(path)?;
+            for &action in script.iter().take(ticks) {
+                record.push(&space, &sim, action)?;
+                sim.step(action);
+            }
+        }
+        None => {
+            if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+                return Err(input("the drive needs a terminal (standard input and output); use --script FILE"));
+            }
+            play(&space, &mut sim, ticks, &mut record)?;
+        }
+    }
+    if record.states.is_empty() {
+        eprintln!("the drive ended before it started; nothing written");
+        return Ok(());
+    }
+    let n = record.states.len();
+    let collisions = record.features.iter().filter(|phi| phi[config.collision_feature()] > 0.5).count();
+    let mut extra = BTreeMap::new();
+    extra.insert("features".to_owned(), serde_json::json!(record.features));
+    extra.insert("seed".to_owned(), serde_json::json!(args.seed));
+    let demos = DemosJson {
+        trajectories: vec![TrajectoryJson { states: record.states, actions: Some(record.actions), extra }],
+    };
+    let bytes = serde_json::to_vec(&demos).map_err(internal)?;
+    write_atomically(&args.out, &bytes).map_err(|e| input(format!("{}: {e}", args.out.display())))?;
+    eprintln!(
+        "wrote a drive of {n} ticks ({:.1} s, {collisions} ticks in collision) to {}",
+        n as f64 / config.hz,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The drive so far.
+#[derive(Debug, Default)]
+struct Record {
+    states: Vec<usize>,
+    actions: Vec<usize>,
+    features: Vec<Vec<f64>>,
+}
+
+impl Record {
+    /// Records the state `sim` is in and the action taken there.
+    fn push(&mut self, space: &StateSpace, sim: &Highway, action: Lane) -> Result<(), Failure> {
+        self.states.push(space.encode(sim).map_err(internal)?);
+        self.actions.push(action.index());
+        self.features.push(sim.features());
+        Ok(())
+    }
+}
+
+/// Fails early, before a two-minute drive, if the output cannot be written: its
+/// directory must exist.
+fn check_writable(out: &Path) -> Result<(), Failure> {
+    let dir = match out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(input(format!("{}: directory {} does not exist", out.display(), dir.display())));
+    }
+    if out.is_dir() {
+        return Err(input(format!("{}: is a directory", out.display())));
+    }
+    Ok(())
+}
+
+/// A script of actions: names separated by whitespace; `#` comments to the line's end.
+fn read_script(path: &Path) -> Result<Vec<Lane>, Failure> {
+    let bytes = std::fs::read(path).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|_| input(format!("{}: not a text file (invalid UTF-8); expected action names", path.display())))?;
+    let mut actions = Vec::new();
+    for (number, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or_default();
+        for word in line.split_whitespace() {
+            let action = Lane::parse_action(word).ok_or_else(|| {
+                let names: Vec<&str> = Lane::ALL.iter().map(|l| l.action_name()).collect();
+                input(format!(
+                    "{}: line {}: unknown action {word:?}; expected one of {}",
+                    path.display(),
+                    number + 1,
+                    names.join(", ")
+                ))
+            })?;
+            actions.push(action);
+        }
+    }
+    if actions.is_empty() {
+        return Err(input(format!("{}: holds no action", path.display())));
+    }
+    Ok(actions)
+}
+
+/// The terminal in game mode (raw, alternate screen, no cursor) until dropped, also
+/// on an error or a panic.
+struct Screen;
+
+impl Screen {
+    fn enter() -> Result<Self, Failure> {
+        use crossterm::{cursor, execute, terminal};
+        terminal::enable_raw_mode().map_err(|e| internal(format!("terminal: {e}")))?;
+        let screen = Screen;
+        execute!(std::io::stdout(), terminal::EnterAlternateScreen, cursor::Hide)
+            .map_err(|e| internal(format!("terminal: {e}")))?;
+        Ok(screen)
+    }
+}
+
+impl Drop for Screen {
+    fn drop(&mut self) {
+        use crossterm::{cursor, execute, terminal};
+        let _ = execute!(std::io::stdout(), cursor::Show, terminal::LeaveAlternateScreen);
+        let _ = terminal::disable_raw_mode();
+    }
+}
+
+/// What a key asks for.
+enum Key {
+    Steer(Lane),
+    Shift(i32),
+    Start,
+    Quit,
+}
+
+fn key(event: &crossterm::event::Event) -> Option<Key> {
+    use crossterm::event::{Event, KeyCode, KeyEventKind, KeyModifiers};
+    let Event::Key(k) = event else { return None };
+    if k.kind == KeyEventKind::Release {
+        return None;
+    }
+    match k.code {
+        KeyCode::Char('c') if k.modifiers.contains(KeyModifiers::CONTROL) => Some(Key::Quit),
+        KeyCode::Esc | KeyCode::Char('q') => Some(Key::Quit),
+        KeyCode::Char(c @ '1'..='5') => Lane::from_index(c as usize - '1' as usize).map(Key::Steer),
+        KeyCode::Left | KeyCode::Char('a') => Some(Key::Shift(-1)),
+        KeyCode::Right | KeyCode::Char('d') => Some(Key::Shift(1)),
+        KeyCode::Char(' ') | KeyCode::Enter => Some(Key::Start),
+        _ => None,
+    }
+}
+
+/// The game: waits for a key, then one tick every 0.1 s, drawing the road and taking
+/// the latest key as the action until the next one.
+fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record) -> Result<(), Failure> {
+    use crossterm::event;
+    let term = |e: std::io::Error| internal(format!("terminal: {e}"));
+    let _screen = Screen::enter()?;
+    let mut out = std::io::stdout();
+    let mut action = sim.config().start_lane;
+    draw(&mut out, sim, action, record, ticks, "press 1-5, an arrow or space to start; Esc quits").map_err(term)?;
+    loop {
+        match key(&event::read().map_err(term)?) {
+            Some(Key::Quit) => return Ok(()),
+            Some(Key::Steer(lane)) => {
+                action = lane;
+                break;
+            }
+            Some(Key::Shift(d)) => {
+                action = shifted(action, d);
+                break;
+            }
+            Some(Key::Start) => break,
+            None => {}
+        }
+    }
+    let tick = Duration::from_secs_f64(1.0 / sim.config().hz);
+    let start = Instant::now();
+    for t in 0..ticks {
+        draw(&mut out, sim, action, record, ticks, "Esc, q or Ctrl-C ends the drive (it is saved)").map_err(term)?;
+        let deadline = start + tick * (t as u32 + 1);
+        loop {
+            let now = Instant::now();
+            if now >= deadline || !event::poll(deadline - now).map_err(term)? {
+                break;
+            }
+            match key(&event::read().map_err(term)?) {
+                Some(Key::Quit) => return Ok(()),
+                Some(Key::Steer(lane)) => action = lane,
+                Some(Key::Shift(d)) => action = shifted(action, d),
+                Some(Key::Start) | None => {}
+            }
+        }
+        record.push(space, sim, action)?;
+        sim.step(action);
+    }
+    Ok(())
+}
+
+fn shifted(lane: Lane, by: i32) -> Lane {
+    Lane::from_index((lane.index() as i32 + by).clamp(0, 4) as usize).expect("in range")
+}
+
+/// One frame: the road, then the status, the keys and the tally so far.
+fn draw(
+    out: &mut impl Write,
+    sim: &Highway,
+    action: Lane,
+    record: &Record,
+    ticks: usize,
+    hint: &str,
+) -> std::io::Result<()> {
+    use crossterm::style::{Color, Print, ResetColor, SetForegroundColor};
+    use crossterm::{cursor::MoveTo, queue, terminal};
+    queue!(out, MoveTo(0, 0), terminal::Clear(terminal::ClearType::All))?;
+    let lines = render::text(sim);
+    let side = [
+        "apprentice highway drive".to_owned(),
+        String::new(),
+        "keys".to_owned(),
+        "  1  offroad-left".to_owned(),
+        "  2  left lane".to_owned(),
+        "  3  middle lane".to_owned(),
+        "  4  right lane".to_owned(),
+        "  5  offroad-right".to_owned(),
+        "  <- ->  (a d)  one lane over".to_owned(),
+        "  Esc q Ctrl-C  end".to_owned(),
+        String::new(),
+        format!("steering to: {}", action.action_name()),
+        format!("tick {} of {ticks}", record.states.len()),
+        format!(
+            "collisions: {} ticks",
+            record.features.iter().filter(|phi| phi[sim.config().collision_feature()] > 0.5).count()
+        ),
+    ];
+    for (row, line) in lines.iter().enumerate() {
+        queue!(out, MoveTo(0, row as u16))?;
+        let mut current = None;
+        for ch in line.chars() {
+            let color = match ch {
+                glyph::CAR => Color::Blue,
+                glyph::OURS => Color::Red,
+                glyph::CRASH => Color::Yellow,
+                glyph::SHOULDER => Color::DarkYellow,
+                _ => Color::White,
+            };
+            if current != Some(color) {
+                queue!(out, SetForegroundColor(color))?;
+                current = Some(color);
+            }
+            queue!(out, Print(ch))?;
+        }
+        queue!(out, ResetColor)?;
+        if let Some(text) = side.get(row) {
+            queue!(out, Print("   "), Print(text))?;
+        }
+    }
+    let below = lines.len() as u16;
+    queue!(out, MoveTo(0, below), Print(render::status(sim)), MoveTo(0, below + 1), Print(hint))?;
+    out.flush()
+}
+
+fn learn(args: &LearnArgs) -> Result<(), Failure> {
+    let started = Instant::now();
+    let config = HighwayConfig::default();
+    let world = HighwayMdp::new(&config).map_err(internal)?;
+    let (n_states, k) = (world.mdp().n_states(), config.n_features());
+    let trajectories = format::read_demos(&args.demo, n_states, Lane::ALL.len(), k)?;
+    check_recorded_features(&args.demo, &world)?;
+    if let Some(path) = &args.render {
+        check_writable(path)?;
+    }
+    let table = Table1Config { iterations: args.iterations, seed: args.seed, ..Table1Config::paper() };
+    let quiet = args.json;
+    let mut index = 0;
+    let mut on_iteration = |it: &irl::Iteration| {
+        if !quiet {
+            eprintln!(
+                "policy {index:>3}: (1 - gamma) t = {:.4}  elapsed {:.1} s",
+                (1.0 - config.gamma) * it.t,
+                started.elapsed().as_secs_f64()
+            );
+        }
+        index += 1;
+    };
+    let learned = table1::learn_observed(&world, &trajectories, &table, &mut on_iteration).map_err(internal)?;
+    let scale = 1.0 - config.gamma;
+    let scaled = |v: &[f64]| Columns::of(&config, &v.iter().map(|x| scale * x).collect::<Vec<f64>>());
+    let (expert, learned_mu, weights) =
+        (scaled(&learned.mu_expert), scaled(&learned.mu_monte_carlo), Columns::of(&config, &learned.weights));
+    if let Some(path) = &args.render {
+        let mut frames = Vec::new();
+        table1::drive(&world, learned.shown_policy(), 300, args.seed, &mut |sim| frames.push(Frame::draw(sim, 6.0)))
+            .map_err(internal)?;
+        let mut bytes = Vec::new();
+        render::write_gif(&mut bytes, &frames, 10).map_err(internal)?;
+        write_atomically(path, &bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+        if !quiet {
+            eprintln!("wrote an animation of the learned driver to {}", path.display());
+        }
+    }
+    if args.json {
+        /// The maps in Table 1's column order.
+        #[derive(serde::Serialize)]
+        struct Row {
+            expert: Columns,
+            learned: Columns,
+            weights: Columns,
+        }
+        let out = serde_json::to_string(&Row { expert, learned: learned_mu, weights }).map_err(internal)?;
+        return print(format!("{out}\n").as_bytes());
+    }
+    let mut text = format!("{:<16}", "");
+    table1::COLUMNS.iter().for_each(|c| text.push_str(&format!("{c:>14}")));
+    text.push('\n');
+    for (name, row) in [("demonstration", expert), ("learned", learned_mu), ("weights", weights)] {
+        text.push_str(&format!("{name:<16}"));
+        row.values().iter().for_each(|v| text.push_str(&format!("{v:>14.4}")));
+        text.push('\n');
+    }
+    text.push_str(&format!(
+        "picked {} ({} planner calls, {:.1} s); feature expectations scaled by 1 - gamma, learned by {} Monte Carlo drives\n",
+        learned.pick.describe(),
+        learned.outcome.iterations.len() - 1,
+        started.elapsed().as_secs_f64(),
+        table.rollouts,
+    ));
+    print(text.as_bytes())
+}
+
+/// A drive's recorded per-step features must be those of its states: a file recorded
+/// by another version of the simulator (another state numbering) is rejected.
+fn check_recorded_features(path: &Path, world: &HighwayMdp) -> Result<(), Failure> {
+    let bytes = std::fs::read(path).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    let demos: DemosJson = serde_json::from_slice(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+    for (i, t) in demos.trajectories.iter().enumerate() {
+        let Some(rows) = t.extra.get("features").and_then(serde_json::Value::as_array) else { continue };
+        if rows.len() != t.states.len() {
+            return Err(input(format!(
+                "{}: trajectory {i}: {} feature rows for {} states",
+                path.display(),
+                rows.len(),
+                t.states.len()
+            )));
+        }
+        for (step, (row, &s)) in rows.iter().zip(&t.states).enumerate() {
+            let recorded: Vec<f64> =
+                row.as_array().into_iter().flatten().filter_map(serde_json::Value::as_f64).collect();
+            let phi = world.features().phi(s, 0);
+            if recorded.len() != phi.len() || recorded.iter().zip(phi).any(|(a, b)| (a - b).abs() > 1e-9) {
+                return Err(input(format!(
+                    "{}: trajectory {i}, step {step}: the recorded features are not those of state {s} \
+                     (recorded with another version of the simulator?)",
+                    path.display()
+                )));
+            }
+        }
+    }
+    Ok(())
+}

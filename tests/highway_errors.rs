@@ -1,0 +1,69 @@
+//! Bad input to `apprentice highway`: one line on stderr, exit code 2, nothing written.
+
+mod common;
+
+use common::{check_input_error, run_ok, scratch, write};
+
+#[track_caller]
+fn check_drive(dir: &std::path::Path, extra: &[&str], needles: &[&str]) {
+    let out = dir.join("demo.json");
+    let out = out.to_str().unwrap();
+    let mut args = vec!["highway", "drive", "--out", out];
+    args.extend_from_slice(extra);
+    check_input_error(&args, needles);
+    assert!(!dir.join("demo.json").exists(), "apprentice {args:?} wrote a file");
+}
+
+#[test]
+fn bad_scripts() {
+    let dir = scratch();
+    let d = dir.path();
+    check_drive(d, &["--script", "/nonexistent/drive.txt"], &["/nonexistent/drive.txt", "No such file"]);
+    let garbled = d.join("garbled.txt");
+    std::fs::write(&garbled, [0xff, 0xfe, 0x00, 0x81, b'\n']).unwrap();
+    check_drive(d, &["--script", garbled.to_str().unwrap()], &["garbled.txt", "not a text file"]);
+    let unknown = write(d, "unknown.txt", "right\nright\nleft-lane\n");
+    check_drive(d, &["--script", &unknown], &["unknown.txt", "line 3", "\"left-lane\"", "offroad-left"]);
+    let empty = write(d, "empty.txt", "# nothing but a comment\n\n");
+    check_drive(d, &["--script", &empty], &["empty.txt", "no action"]);
+    check_drive(d, &["--script", d.to_str().unwrap()], &[d.to_str().unwrap()]);
+}
+
+#[test]
+fn bad_durations_and_outputs() {
+    let dir = scratch();
+    let d = dir.path();
+    let script = write(d, "ok.txt", "right\n");
+    for (seconds, shown) in [("0", "0"), ("-3", "-3"), ("nan", "NaN"), ("inf", "inf"), ("5000", "5000")] {
+        check_drive(d, &["--script", &script, "--seconds", seconds], &["--seconds", shown]);
+    }
+    check_drive(d, &["--script", &script, "--seconds", "abc"], &["--seconds", "abc"]);
+    check_input_error(
+        &["highway", "drive", "--script", &script, "--out", "/nonexistent/dir/demo.json"],
+        &["/nonexistent/dir", "does not exist"],
+    );
+    // Without a script the drive needs a terminal; tests run without one.
+    check_drive(d, &[], &["terminal", "--script"]);
+    check_input_error(&["highway", "drive"], &["--out"]);
+}
+
+#[test]
+fn bad_demonstrations() {
+    let dir = scratch();
+    let d = dir.path();
+    let learn = |demo: &str, needles: &[&str]| check_input_error(&["highway", "learn", "--demo", demo], needles);
+    learn("/nonexistent/demo.json", &["/nonexistent/demo.json", "No such file"]);
+    learn(&write(d, "truncated.json", "{\"trajectories\": [{\"states\": [1, 2"), &["truncated.json"]);
+    learn(&write(d, "huge.json", r#"{"trajectories": [{"states": [86515]}]}"#), &["huge.json", "86515"]);
+    // A drive whose features were edited (or recorded by another simulator).
+    let script = write(d, "s.txt", "right right right\n");
+    let out = d.join("demo.json");
+    run_ok(&["highway", "drive", "--out", out.to_str().unwrap(), "--script", &script]);
+    let mut file: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    file["trajectories"][0]["features"][1][0] = serde_json::json!(1.0);
+    let tampered = write(d, "tampered.json", &file.to_string());
+    learn(&tampered, &["tampered.json", "step 1", "recorded features"]);
+    file["trajectories"][0]["features"][1] = serde_json::json!([1.0, 0.0]);
+    let short = write(d, "short.json", &file.to_string());
+    learn(&short, &["short.json", "step 1", "expected 15"]);
+}

@@ -1,0 +1,150 @@
+//! The terminal game of `apprentice highway drive`, played through a pseudo-terminal:
+//! `script` (util-linux, in Debian's essential `bsdutils`, so on every machine this
+//! project runs on) gives the game a terminal, and the test types keys into it.
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The game running in a pseudo-terminal, with everything it drew so far.
+struct Game {
+    child: Child,
+    keys: ChildStdin,
+    screen: Arc<Mutex<Vec<u8>>>,
+}
+
+impl Game {
+    /// Starts `apprentice highway drive --out OUT ARGS...` in a terminal.
+    fn start(out: &Path, args: &[&str]) -> Game {
+        let mut command = vec![env!("CARGO_BIN_EXE_apprentice").to_owned(), "highway".into(), "drive".into()];
+        command.extend(["--out".to_owned(), out.to_str().unwrap().to_owned()]);
+        command.extend(args.iter().map(|a| a.to_string()));
+        assert!(command.iter().all(|a| !a.contains(['\'', ' '])), "paths must not need quoting: {command:?}");
+        let mut child = Command::new("script")
+            .args(["-q", "-e", "-c", &command.join(" "), "/dev/null"])
+            .env("TERM", "xterm-256color")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("`script` (util-linux) runs");
+        let keys = child.stdin.take().unwrap();
+        let mut stdout = child.stdout.take().unwrap();
+        let screen = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&screen);
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = stdout.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                sink.lock().unwrap().extend_from_slice(&buf[..n]);
+            }
+        });
+        Game { child, keys, screen }
+    }
+
+    fn screen(&self) -> String {
+        String::from_utf8_lossy(&self.screen.lock().unwrap()).into_owned()
+    }
+
+    /// Waits until the game has drawn `text`.
+    #[track_caller]
+    fn wait_for(&self, text: &str) {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while !self.screen().contains(text) {
+            assert!(Instant::now() < deadline, "the game never showed {text:?}; it showed:\n{}", self.screen());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn press(&mut self, keys: &[u8]) {
+        self.keys.write_all(keys).unwrap();
+        self.keys.flush().unwrap();
+    }
+
+    /// Waits for the game to end; returns everything it wrote to the terminal (its
+    /// standard output and error both go there).
+    #[track_caller]
+    fn finish(mut self) -> String {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let status = loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                break status;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("the game did not end; it showed:\n{}", self.screen());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut stderr = String::new();
+        self.child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+        assert!(status.success(), "the game failed ({status}): {stderr}\n{}", self.screen());
+        self.screen()
+    }
+}
+
+/// The actions of the recorded drive.
+fn actions(out: &Path) -> Vec<u64> {
+    let file: serde_json::Value = serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap();
+    let t = &file["trajectories"][0];
+    let n = t["states"].as_array().unwrap().len();
+    assert_eq!(t["features"].as_array().unwrap().len(), n);
+    t["actions"].as_array().unwrap().iter().map(|a| a.as_u64().unwrap()).collect()
+}
+
+#[test]
+fn a_person_drives_and_ctrl_c_ends_the_drive_and_saves_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("drive.json");
+    let mut game = Game::start(&out, &["--seconds", "30", "--seed", "4"]);
+    game.wait_for("press 1-5");
+    assert!(game.screen().contains('@'), "our car is drawn");
+    game.press(b"4"); // start, steering to the right lane
+    game.wait_for("steering to: right");
+    std::thread::sleep(Duration::from_millis(600));
+    game.press(b"\x1b[D"); // left arrow: one lane over, the middle lane
+    game.wait_for("steering to: middle");
+    std::thread::sleep(Duration::from_millis(400));
+    game.press(b"\x03"); // Ctrl-C
+    let shown = game.finish();
+    assert!(shown.contains("wrote a drive of"), "{shown}");
+    let actions = actions(&out);
+    assert!((5..250).contains(&actions.len()), "ended early: {} ticks", actions.len());
+    let first_middle = actions.iter().position(|&a| a == 2).expect("steered to the middle");
+    assert!(first_middle >= 3, "{actions:?}");
+    assert!(actions[..first_middle].iter().all(|&a| a == 3) && actions[first_middle..].iter().all(|&a| a == 2));
+}
+
+#[test]
+fn a_drive_runs_to_its_end_or_until_escape() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("full.json");
+    let mut game = Game::start(&out, &["--seconds", "1"]);
+    game.wait_for("press 1-5");
+    game.press(b" "); // start in the start lane
+    game.finish();
+    assert_eq!(actions(&out), vec![2; 10], "1 s is 10 ticks, all in the middle lane");
+
+    let out = dir.path().join("esc.json");
+    let mut game = Game::start(&out, &["--seconds", "60"]);
+    game.wait_for("press 1-5");
+    game.press(b"1");
+    game.wait_for("steering to: offroad-left");
+    std::thread::sleep(Duration::from_millis(300));
+    game.press(b"\x1b");
+    game.finish();
+    let actions = actions(&out);
+    assert!(!actions.is_empty() && actions.len() < 200 && actions.iter().all(|&a| a == 0), "{actions:?}");
+
+    // Escape before the start: nothing driven, nothing written.
+    let out = dir.path().join("none.json");
+    let mut game = Game::start(&out, &[]);
+    game.wait_for("press 1-5");
+    game.press(b"q");
+    let shown = game.finish();
+    assert!(shown.contains("nothing written") && !out.exists(), "{shown}");
+}
