@@ -44,6 +44,12 @@ enum MethodArg {
     Projection,
     /// Sec. 3, Eq. 10-12: the max-margin method (a second-order cone program).
     MaxMargin,
+    /// LPAL (Syed, Bowling & Schapire 2008): the dual LP of Sec. 6 over visitation rates.
+    Lpal,
+    /// MWAL (Syed & Schapire 2007): multiplicative weights; --max-iterations is its T.
+    Mwal,
+    /// Maximum-entropy IRL (Ziebart et al. 2008), discounted; --epsilon is its gradient tolerance.
+    Maxent,
 }
 
 #[derive(Debug, Args)]
@@ -311,16 +317,72 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
             irl::mu_expert_exact(mdp, features, &plan.policy).map_err(internal)?
         }
     };
-    let config = irl::Config {
-        method: match args.method {
-            MethodArg::Projection => irl::Method::Projection,
-            MethodArg::MaxMargin => irl::Method::MaxMargin,
-        },
-        epsilon: args.epsilon,
-        max_iterations: args.max_iterations,
-        seed: args.seed,
+    let report = match args.method {
+        MethodArg::Projection | MethodArg::MaxMargin => learn_paper(args, mdp, features, &mu_expert, started)?,
+        MethodArg::Lpal | MethodArg::Mwal | MethodArg::Maxent => learn_beyond(args, mdp, features, &mu_expert)?,
     };
-    let planner = solvers::ValueIteration::default();
+    let scale = 1.0 - mdp.gamma();
+    if args.json {
+        let iterations: Vec<serde_json::Value> =
+            report.iterations.iter().map(|(t, w, mu)| serde_json::json!({ "t": t, "w": w, "mu": mu })).collect();
+        let out = serde_json::json!({
+            "method": report.method,
+            "converged": report.converged,
+            "iterations": iterations,
+            "expert_feature_expectations": mu_expert,
+            "policies": report.policies.iter().map(policy_json).collect::<Vec<_>>(),
+            "mixture": { "weights": report.weights, "feature_expectations": report.point },
+            "distance": report.distance,
+        });
+        print(format!("{out}\n").as_bytes())
+    } else {
+        let used = report.weights.iter().filter(|w| **w > 0.0).count();
+        let final_t = report.iterations.last().map_or(f64::NAN, |it| it.0);
+        let summary = format!(
+            "{}: {} in {:.2} s\n\
+             final t = {:.6e} ((1 - gamma) t = {:.6e})\n\
+             mixture of {used} of {} policies at distance {:.6e} ((1 - gamma) distance = {:.6e}) from mu_E\n",
+            report.method,
+            report.stopped,
+            started.elapsed().as_secs_f64(),
+            final_t,
+            scale * final_t,
+            report.policies.len(),
+            report.distance,
+            scale * report.distance,
+        );
+        print(summary.as_bytes())
+    }
+}
+
+/// What `learn` prints, whatever the method.
+struct LearnReport {
+    method: &'static str,
+    converged: bool,
+    /// How the run ended, in words.
+    stopped: String,
+    /// `(t, w, mu)` per entry of the history.
+    iterations: Vec<(f64, Vec<f64>, Vec<f64>)>,
+    policies: Vec<mdp_core::Policy>,
+    /// Mixture weights aligned with `policies`.
+    weights: Vec<f64>,
+    point: Vec<f64>,
+    distance: f64,
+}
+
+/// The paper's methods (Sec. 3, 3.1), with a progress line per policy.
+fn learn_paper(
+    args: &LearnArgs,
+    mdp: &mdp_core::TabularMdp,
+    features: &mdp_core::Features,
+    mu_expert: &[f64],
+    started: std::time::Instant,
+) -> Result<LearnReport, Failure> {
+    let (method, name) = match args.method {
+        MethodArg::MaxMargin => (irl::Method::MaxMargin, "max-margin"),
+        _ => (irl::Method::Projection, "projection"),
+    };
+    let config = irl::Config { method, epsilon: args.epsilon, max_iterations: args.max_iterations, seed: args.seed };
     let scale = 1.0 - mdp.gamma();
     let quiet = args.json;
     let mut index = 0;
@@ -336,44 +398,63 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
             );
         }
     };
-    let outcome = irl::apprenticeship_observed(mdp, features, &mu_expert, &planner, &config, &mut on_iteration)
+    let planner = solvers::ValueIteration::default();
+    let outcome = irl::apprenticeship_observed(mdp, features, mu_expert, &planner, &config, &mut on_iteration)
         .map_err(internal)?;
     let mixture = outcome.mixture().map_err(internal)?;
-    let method = match args.method {
-        MethodArg::Projection => "projection",
-        MethodArg::MaxMargin => "max-margin",
-    };
-    if args.json {
-        let policies: Vec<serde_json::Value> = outcome.iterations.iter().map(|it| policy_json(&it.policy)).collect();
-        let iterations: Vec<serde_json::Value> =
-            outcome.iterations.iter().map(|it| serde_json::json!({ "t": it.t, "w": it.w, "mu": it.mu })).collect();
-        let out = serde_json::json!({
-            "method": method,
-            "converged": outcome.converged(),
-            "iterations": iterations,
-            "expert_feature_expectations": mu_expert,
-            "policies": policies,
-            "mixture": { "weights": mixture.weights, "feature_expectations": mixture.point },
-            "distance": mixture.distance,
-        });
-        print(format!("{out}\n").as_bytes())
-    } else {
-        let n = outcome.iterations.len();
-        let used = mixture.weights.iter().filter(|w| **w > 0.0).count();
-        let summary = format!(
-            "{method}: {:?} after {} planner calls in {:.2} s\n\
-             final t = {:.6e} ((1 - gamma) t = {:.6e})\n\
-             mixture of {used} of {n} policies at distance {:.6e} ((1 - gamma) distance = {:.6e}) from mu_E\n",
-            outcome.termination,
-            n - 1,
-            started.elapsed().as_secs_f64(),
-            outcome.final_t(),
-            scale * outcome.final_t(),
-            mixture.distance,
-            scale * mixture.distance,
-        );
-        print(summary.as_bytes())
+    Ok(LearnReport {
+        method: name,
+        converged: outcome.converged(),
+        stopped: format!("{:?} after {} planner calls", outcome.termination, outcome.iterations.len() - 1),
+        iterations: outcome.iterations.iter().map(|it| (it.t, it.w.clone(), it.mu.clone())).collect(),
+        policies: outcome.iterations.into_iter().map(|it| it.policy).collect(),
+        weights: mixture.weights,
+        point: mixture.point,
+        distance: mixture.distance,
+    })
+}
+
+/// The methods beyond the paper: LPAL, MWAL (`--max-iterations` is its `T`, `--epsilon`
+/// its accuracy) and MaxEnt (`--epsilon` is its gradient tolerance).
+fn learn_beyond(
+    args: &LearnArgs,
+    mdp: &mdp_core::TabularMdp,
+    features: &mdp_core::Features,
+    mu_expert: &[f64],
+) -> Result<LearnReport, Failure> {
+    let outcome = match args.method {
+        MethodArg::Lpal => irl::lpal(mdp, features, mu_expert, &irl::LpalConfig::default()),
+        MethodArg::Mwal => {
+            if args.epsilon <= 0.0 {
+                return Err(input("--epsilon must be positive for mwal"));
+            }
+            let config = irl::MwalConfig { epsilon: args.epsilon, iterations: Some(args.max_iterations.max(1)) };
+            irl::mwal(mdp, features, mu_expert, &solvers::ValueIteration::default(), &config)
+        }
+        _ => {
+            let config = irl::MaxEntConfig {
+                tolerance: args.epsilon,
+                max_iterations: args.max_iterations,
+                ..irl::MaxEntConfig::default()
+            };
+            irl::maxent(mdp, features, mu_expert, &config)
+        }
     }
+    .map_err(internal)?;
+    Ok(LearnReport {
+        method: outcome.method.name(),
+        converged: outcome.converged,
+        stopped: format!(
+            "{} after {} iterations",
+            if outcome.converged { "Converged" } else { "Stopped" },
+            outcome.iterations
+        ),
+        iterations: outcome.history.iter().map(|h| (h.t, h.w.clone(), h.mu.clone())).collect(),
+        point: outcome.point(),
+        distance: outcome.distance(),
+        weights: outcome.weights,
+        policies: outcome.policies,
+    })
 }
 
 /// A policy as JSON: action indices if deterministic, else one probability row per state.

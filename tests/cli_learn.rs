@@ -223,3 +223,46 @@ fn bad_demonstrations_and_flags() {
     check_input_error(&["learn", "--mdp", &path, "--exact-expert"], &["no reward_weights"]);
     check_input_error(&["sample", "--mdp", &mdp, "--trajectories", "0", "--out", "x.json"], &["--trajectories"]);
 }
+
+#[test]
+fn the_methods_beyond_the_paper_fill_the_same_json() {
+    let file = random_mdp(21, 15, 3, 3, 0.9);
+    for (method, extra) in [
+        ("lpal", vec![]),
+        ("mwal", vec!["--max-iterations", "40", "--epsilon", "0.1"]),
+        ("maxent", vec!["--max-iterations", "200", "--epsilon", "1e-4"]),
+    ] {
+        let mut args = vec!["--exact-expert", "--method", method];
+        args.extend(extra);
+        let run = learn(&file, &args);
+        let out = &run.out;
+        assert_eq!(out["method"], method);
+        let mu_e = floats(&out["expert_feature_expectations"]);
+        let policies = out["policies"].as_array().unwrap();
+        let lambda = floats(&out["mixture"]["weights"]);
+        assert_eq!(lambda.len(), policies.len());
+        assert!((lambda.iter().sum::<f64>() - 1.0).abs() < 1e-9 && lambda.iter().all(|&l| l >= 0.0));
+        // The mixture's feature expectations, recomputed from the printed policies.
+        let mut point = vec![0.0; 3];
+        for (policy, l) in policies.iter().zip(&lambda) {
+            let rows: Vec<Vec<f64>> = match policy.as_array().unwrap().first() {
+                Some(Value::Array(_)) => policy.as_array().unwrap().iter().map(floats).collect(),
+                _ => {
+                    indices(policy).into_iter().map(|a| (0..3).map(|b| f64::from(u8::from(a == b))).collect()).collect()
+                }
+            };
+            rows.iter().for_each(|r| assert!((r.iter().sum::<f64>() - 1.0).abs() < 1e-9));
+            let mu = common::dense_feature_expectations_stochastic(&file, &rows);
+            point.iter_mut().zip(&mu).for_each(|(p, m)| *p += l * m);
+        }
+        let reported = floats(&out["mixture"]["feature_expectations"]);
+        assert!(distance(&point, &reported) < 1e-7, "{method}: {point:?} vs {reported:?}");
+        assert!((out["distance"].as_f64().unwrap() - distance(&mu_e, &point)).abs() < 1e-7);
+        assert!(!out["iterations"].as_array().unwrap().is_empty());
+        // The expert is attainable: LPAL and MaxEnt match it closely.
+        if method != "mwal" {
+            assert!(out["converged"].as_bool().unwrap(), "{method} did not converge");
+            assert!(distance(&mu_e, &point) < 0.05, "{method}: distance {}", distance(&mu_e, &point));
+        }
+    }
+}

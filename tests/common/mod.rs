@@ -200,14 +200,23 @@ pub fn dense_solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Vec<f64> {
 /// Exact feature expectations of a deterministic policy, by a dense solve of
 /// `(I - gamma P_pi^T) d = D` and `mu = Phi^T d` (Eq. 4), independent of mdp-core.
 pub fn dense_feature_expectations(file: &Value, policy: &[usize]) -> Vec<f64> {
+    let m = file["actions"].as_u64().unwrap() as usize;
+    let rows: Vec<Vec<f64>> = policy.iter().map(|&a| (0..m).map(|b| f64::from(u8::from(a == b))).collect()).collect();
+    dense_feature_expectations_stochastic(file, &rows)
+}
+
+/// The same for a stochastic policy given as one row of action probabilities per state.
+pub fn dense_feature_expectations_stochastic(file: &Value, policy: &[Vec<f64>]) -> Vec<f64> {
     let k = file["features"][0].as_array().unwrap().len();
     let mdp = dense(file, &vec![0.0; k]);
     let n = mdp.initial.len();
     let mut a = vec![vec![0.0; n]; n];
-    for (s, &act) in policy.iter().enumerate() {
+    for (s, row) in policy.iter().enumerate() {
         a[s][s] += 1.0;
-        for (next, &p) in mdp.p[s][act].iter().enumerate() {
-            a[next][s] -= mdp.gamma * p;
+        for (act, &pa) in row.iter().enumerate() {
+            for (next, &p) in mdp.p[s][act].iter().enumerate() {
+                a[next][s] -= mdp.gamma * pa * p;
+            }
         }
     }
     let d = dense_solve(a, mdp.initial.clone());
