@@ -29,6 +29,8 @@
 
 pub mod fig3;
 pub mod fig4;
+pub mod fig4_methods;
+pub mod table1;
 
 use mdp_core::{Reward, TabularMdp};
 use solvers::Planner;
