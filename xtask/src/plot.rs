@@ -117,16 +117,11 @@ fn write_both(dir: &Path, name: &str, axes: &Axes, curves: &[Curve]) -> Result<(
     apprentice::output::write_atomically(&dir.join(format!("{name}.svg")), svg.as_bytes())
         .map_err(|e| format!("{name}.svg: {e}"))?;
     let png = dir.join(format!("{name}.png"));
-    let tmp = dir.join(format!(".{name}.tmp-{}.png", std::process::id()));
-    let drawn = {
-        let root = BitMapBackend::new(&tmp, SIZE).into_drawing_area();
-        draw(&root, axes, curves)
-    };
-    let result = drawn.and_then(|()| std::fs::rename(&tmp, &png).map_err(|e| format!("{}: {e}", png.display())));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    apprentice::output::write_through(&png, |tmp| -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(tmp, SIZE).into_drawing_area();
+        Ok(draw(&root, axes, curves)?)
+    })
+    .map_err(|e| format!("{}: {e}", png.display()))
 }
 
 /// One curve per name, from rows given as `(method, x, mean, stderr)`.

@@ -178,9 +178,8 @@ fn picture(out: &Path, world: &HighwayMdp, config: &Table1Config, runs: &[StyleR
     let size = (road.width as u32, (road.height + label) as u32);
     register_font();
     let path = out.join("highway.png");
-    let tmp = out.join(format!(".highway.tmp-{}.png", std::process::id()));
-    let drawn = (|| -> Result<(), String> {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+    apprentice::output::write_through(&path, |tmp| -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
         let e = |e: DrawingAreaErrorKind<_>| format!("drawing highway.png: {e:?}");
         root.fill(&WHITE).map_err(e)?;
         for y in 0..road.height {
@@ -195,13 +194,9 @@ fn picture(out: &Path, world: &HighwayMdp, config: &Table1Config, runs: &[StyleR
             let x = (i * (width + gap) + 6) as i32;
             root.draw(&Text::new(run.row.style.clone(), (x, 9), style.clone())).map_err(e)?;
         }
-        root.present().map_err(e)
-    })();
-    let result = drawn.and_then(|()| std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display())));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+        Ok(root.present().map_err(e)?)
+    })
+    .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 #[cfg(test)]
