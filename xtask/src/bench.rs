@@ -138,11 +138,11 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
 
     let venv = bench.join("venv");
     let venv_python = venv.join("bin").join("python");
-    if !venv_python.exists() {
-        if let Err(e) = run(Command::new(python).args(["-m", "venv"]).arg(&venv), "python3 -m venv") {
-            println!("bench --vs-python: skipped, no virtual environment: {e}");
-            return Ok(());
-        }
+    if !venv_python.exists()
+        && let Err(e) = run(Command::new(python).args(["-m", "venv"]).arg(&venv), "python3 -m venv")
+    {
+        println!("bench --vs-python: skipped, no virtual environment: {e}");
+        return Ok(());
     }
     let pip = |packages: &[&str]| {
         run(Command::new(&venv_python).args(["-m", "pip", "install", "--quiet"]).args(packages), "pip install")

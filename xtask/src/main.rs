@@ -3,12 +3,14 @@
 //! - `reproduce-figures`: the paper's Figures 3 and 4 and Table 1 from nothing (JSON
 //!   Lines of finished runs, CSV tables, SVG and PNG plots, the highway's table,
 //!   picture and animations).
+//! - `prop`: the property tests of the paper's bounds at a high case count.
 //! - `bench`: the criterion benchmarks of the planners; `bench --vs-python` times the
 //!   CLI against a numpy/scipy reference on the same gridworld file.
 
 mod bench;
 mod figures;
 mod plot;
+mod prop;
 mod table1;
 
 use std::path::PathBuf;
@@ -34,6 +36,13 @@ enum Command {
         #[arg(long)]
         vs_python: bool,
     },
+    /// Runs the property tests of the paper's bounds at a high case count
+    /// (docs/verification.md).
+    Prop {
+        /// Cases per property (default: each property's own high count).
+        #[arg(long)]
+        cases: Option<u32>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -42,6 +51,7 @@ fn main() -> ExitCode {
         Command::ReproduceFigures(args) => figures::reproduce(&args),
         Command::Bench { vs_python: true } => bench::vs_python(&workspace_root()),
         Command::Bench { vs_python: false } => bench(),
+        Command::Prop { cases } => prop::run(cases),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
