@@ -163,8 +163,20 @@ impl Outcome {
     /// with `||w||_2 <= 1`.
     pub fn mixture(&self) -> Result<LearnedMixture> {
         let mus = self.mus();
-        let closest = closest_point(&mus, &self.mu_expert)?;
-        let weights = caratheodory(&mus, &closest.weights)?;
+        // A long projection run revisits the same few policies (hence identical mu)
+        // hundreds of times; the hull is that of the distinct points, and solving on
+        // them keeps the QP small and well posed. Weights go to first occurrences.
+        let mut distinct: Vec<usize> = Vec::new();
+        for (i, mu) in mus.iter().enumerate() {
+            if !distinct.iter().any(|&j| mus[j] == *mu) {
+                distinct.push(i);
+            }
+        }
+        let points: Vec<Vec<f64>> = distinct.iter().map(|&i| mus[i].clone()).collect();
+        let closest = closest_point(&points, &self.mu_expert)?;
+        let reduced = caratheodory(&points, &closest.weights)?;
+        let mut weights = vec![0.0; mus.len()];
+        distinct.iter().zip(&reduced).for_each(|(&i, &w)| weights[i] = w);
         let (policies, lambda): (Vec<Policy>, Vec<f64>) = self
             .iterations
             .iter()
