@@ -294,7 +294,7 @@ fn npz_array<R: Read + Seek>(
     };
     let shape: Vec<usize> = file.shape().iter().map(|&d| d as usize).collect();
     let order = file.order();
-    let n: usize = shape.iter().product();
+    let n = shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d)).unwrap_or(usize::MAX);
     if n > 1 << 34 {
         return Err(bad(&format!("shape {shape:?} is too large")));
     }

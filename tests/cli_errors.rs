@@ -60,6 +60,8 @@ fn unreadable_files() {
     file.as_object_mut().unwrap().remove("discount");
     check_mdp(file, &["missing field `discount`"]);
     check_mdp(with("transitionz", json!([])), &["unknown field `transitionz`"]);
+    // A field name with a newline is echoed escaped, on one line.
+    check_mdp(with("bad\nname", json!(1)), &["unknown field `bad\\nname`"]);
 }
 
 #[test]
@@ -95,6 +97,8 @@ fn bad_indices() {
     check_mdp(file, &["transition row 2", "state 0.5 is not a non-negative integer"]);
     check_mdp(with("states", json!(0)), &["at least one state"]);
     check_mdp(with("actions", json!(-2)), &["actions"]);
+    // A hundred bytes claiming 10^11 actions: an error, not an allocation failure.
+    check_mdp(with("actions", json!(100_000_000_000u64)), &["transition row (state 0, action 2) sums to 0"]);
 }
 
 #[test]

@@ -122,6 +122,22 @@ impl TabularMdp {
             }
             entries.push((t.state as u32, t.next_state as u32, t.action as u32, t.probability));
         }
+        // Every (state, action) row needs an entry: find a missing one before
+        // allocating anything proportional to n_states * n_actions (a file may claim
+        // 10^11 actions in a hundred bytes).
+        let rows = n_states.checked_mul(n_actions);
+        if rows.is_none_or(|rows| rows > entries.len()) {
+            let mut present: Vec<(u32, u32)> = entries.iter().map(|e| (e.0, e.2)).collect();
+            present.sort_unstable();
+            present.dedup();
+            let missing = (0..n_states)
+                .flat_map(|s| (0..n_actions).map(move |a| (s, a)))
+                .zip(present.iter().map(Some).chain(std::iter::repeat(None)))
+                .find(|((s, a), p)| p.is_none_or(|&(ps, pa)| (ps as usize, pa as usize) != (*s, *a)))
+                .map(|(row, _)| row)
+                .expect("fewer entries than rows leaves a row without one");
+            return Err(MdpError::RowSum { state: missing.0, action: missing.1, sum: 0.0 });
+        }
         entries.sort_unstable_by_key(|&(s, next, a, _)| (s, next, a));
 
         let mut offsets = Vec::with_capacity(n_states + 1);
@@ -147,6 +163,12 @@ impl TabularMdp {
             for &(_, next, action, p) in here {
                 let j = block_succ.binary_search(&next).expect("successor in union");
                 probabilities[base + action as usize * n + j] += p;
+            }
+            // Repeated entries that add up to 1 plus rounding are 1.
+            for v in &mut probabilities[base..] {
+                if *v > 1.0 && *v <= 1.0 + SUM_TOLERANCE {
+                    *v = 1.0;
+                }
             }
             sums.iter_mut().for_each(|x| *x = 0.0);
             for a in 0..n_actions {
@@ -327,6 +349,14 @@ mod tests {
         let err = TabularMdp::new(2, 1, 0.5, vec![0.5, 0.5], [ok(0, 0), t(1, 0, 0, f64::NAN)]).unwrap_err();
         assert!(matches!(err, MdpError::Probability { .. }));
         assert!(matches!(TabularMdp::new(0, 1, 0.5, vec![], []), Err(MdpError::Empty { .. })));
+        // A huge action count is a missing row, found without allocating per action.
+        let err = TabularMdp::new(2, 100_000_000_000, 0.5, vec![0.5, 0.5], [ok(0, 0), ok(1, 0)]).unwrap_err();
+        assert_eq!(err, MdpError::RowSum { state: 0, action: 1, sum: 0.0 });
+        let err = TabularMdp::new(2, 2, 0.5, vec![0.5, 0.5], [ok(0, 0), ok(0, 1), ok(1, 1)]).unwrap_err();
+        assert_eq!(err, MdpError::RowSum { state: 1, action: 0, sum: 0.0 });
+        // Repeated entries summing to 1 + 2e-16 are stored as 1.
+        let mdp = TabularMdp::new(1, 1, 0.5, vec![1.0], [t(0, 0, 0, 0.5), t(0, 0, 0, 0.5000000000000002)]).unwrap();
+        assert!(mdp.probability(0, 0, 0) <= 1.0);
     }
 
     #[test]
