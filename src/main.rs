@@ -8,7 +8,6 @@ use std::process::ExitCode;
 use apprentice::format::{self, FormatError, MdpFile};
 use apprentice::output::write_atomically;
 use clap::{Args, Parser, Subcommand};
-use solvers::Planner;
 
 mod highway;
 
@@ -223,20 +222,11 @@ fn weights(file: &MdpFile, mdp_path: &Path, weights: Option<&Path>) -> Result<Ve
     }
 }
 
-/// Exact optimal values: value iteration to a loose bound, then policy iteration from
-/// its values, which ends on a policy whose values solve Bellman's equation exactly
-/// (up to the sparse LU's rounding).
-fn optimal_plan(mdp: &mdp_core::TabularMdp, reward: &mdp_core::Reward) -> Result<solvers::Plan, Failure> {
-    let vi = solvers::ValueIteration { tolerance: 1e-4, ..Default::default() };
-    let warm = vi.plan(mdp, reward, None).map_err(internal)?;
-    solvers::PolicyIteration::default().plan(mdp, reward, Some(&warm.values)).map_err(internal)
-}
-
 fn solve(args: &SolveArgs) -> Result<(), Failure> {
     let file = format::read_mdp(&args.mdp)?;
     let w = weights(&file, &args.mdp, args.weights.as_deref())?;
     let reward = file.features.reward(&w).map_err(input)?;
-    let plan = optimal_plan(&file.mdp, &reward)?;
+    let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let objective = mdp_core::objective(&file.mdp, &plan.values);
     let actions = plan.policy.as_deterministic().expect("planners return deterministic policies");
     if args.json {
@@ -293,7 +283,7 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
     let file = format::read_mdp(&args.mdp)?;
     let w = weights(&file, &args.mdp, args.weights.as_deref())?;
     let reward = file.features.reward(&w).map_err(input)?;
-    let plan = optimal_plan(&file.mdp, &reward)?;
+    let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let horizon = args.horizon.unwrap_or_else(|| default_horizon(file.mdp.gamma()));
     let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let trajectories = mdp_core::sample_trajectories(&file.mdp, &plan.policy, args.trajectories, horizon, &mut rng);
@@ -318,7 +308,7 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
         }
         None => {
             let w = weights(&file, &args.mdp, None)?;
-            let plan = optimal_plan(mdp, &features.reward(&w).map_err(input)?)?;
+            let plan = solvers::optimal_plan(mdp, &features.reward(&w).map_err(input)?).map_err(internal)?;
             irl::mu_expert_exact(mdp, features, &plan.policy).map_err(internal)?
         }
     };

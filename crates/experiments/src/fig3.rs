@@ -17,7 +17,7 @@ use irl::Method;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::{ExperimentError, Result, expert_plan, mean_stderr, run_seed};
+use crate::{ExperimentError, Result, mean_stderr, run_seed};
 
 /// The parameters of Figure 3.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -93,7 +93,7 @@ pub fn run(config: &Fig3Config, instance: usize) -> Result<Fig3Run> {
     let seed = run_seed(config.seed, instance as u64);
     let world = Gridworld::new(&config.grid(), seed)?;
     let (mdp, features) = (world.mdp(), world.features());
-    let expert = expert_plan(mdp, &features.reward(world.true_weights())?)?;
+    let expert = solvers::optimal_plan(mdp, &features.reward(world.true_weights())?)?;
     let mu_expert = irl::mu_expert_exact(mdp, features, &expert.policy)?;
     let planner = solvers::ValueIteration::default();
     let scale = 1.0 - mdp.gamma();

@@ -23,7 +23,7 @@ use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::{ExperimentError, Result, expert_plan, mean_stderr, run_seed};
+use crate::{ExperimentError, Result, mean_stderr, run_seed};
 
 /// The curve names, in the order of [`Fig4Point::values`].
 pub const METHODS: [&str; 8] = [
@@ -188,7 +188,7 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     let world = Gridworld::new(&config.grid(), seed)?;
     let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
     let scale = 1.0 - mdp.gamma();
-    let expert = expert_plan(mdp, &features.reward(w_star)?)?;
+    let expert = solvers::optimal_plan(mdp, &features.reward(w_star)?)?;
     let value = |policy: &mdp_core::Policy| -> Result<f64> {
         Ok(scale * dot(w_star, &mdp_core::feature_expectations(mdp, features, policy)?))
     };

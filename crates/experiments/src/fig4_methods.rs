@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::fig4::{Fig4Config, Fig4Row};
-use crate::{ExperimentError, Result, expert_plan, mean_stderr, run_seed};
+use crate::{ExperimentError, Result, mean_stderr, run_seed};
 
 /// The curve names, in the order of [`Fig4MethodsPoint::values`].
 pub const METHODS: [&str; 4] = ["expert", "lpal", "mwal", "maxent"];
@@ -129,7 +129,7 @@ pub fn run(config: &Fig4MethodsConfig, instance: usize) -> Result<Fig4MethodsRun
     let world = Gridworld::new(&grid(base), seed)?;
     let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
     let scale = 1.0 - mdp.gamma();
-    let expert = expert_plan(mdp, &features.reward(w_star)?)?;
+    let expert = solvers::optimal_plan(mdp, &features.reward(w_star)?)?;
     let expert_value = scale * dot(w_star, &mdp_core::feature_expectations(mdp, features, &expert.policy)?);
     let m_max = *base.m_values.last().expect("validated non-empty");
     let mut rng = rand::rngs::StdRng::seed_from_u64(run_seed(seed, 1));
@@ -236,7 +236,7 @@ pub fn time_per_run(config: &TimingConfig) -> Result<Vec<MethodTiming>> {
     let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
     let gamma = mdp.gamma();
     let scale = 1.0 - gamma;
-    let expert = expert_plan(mdp, &features.reward(w_star)?)?;
+    let expert = solvers::optimal_plan(mdp, &features.reward(w_star)?)?;
     let mu_e = irl::mu_expert_exact(mdp, features, &expert.policy)?;
     let expert_performance = scale * dot(w_star, &mu_e);
     let planner = solvers::ValueIteration::default();

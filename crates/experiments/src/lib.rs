@@ -32,9 +32,6 @@ pub mod fig4;
 pub mod fig4_methods;
 pub mod table1;
 
-use mdp_core::{Reward, TabularMdp};
-use solvers::Planner;
-
 /// Errors of the experiments: a lower layer failed, or a config is invalid.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -80,13 +77,6 @@ pub fn mean_stderr(values: &[f64]) -> (f64, f64) {
     }
     let var = values.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
     (mean, (var / n).sqrt())
-}
-
-/// The expert of Sec. 5.1: the optimal policy for the true reward, exactly (value
-/// iteration, then policy iteration from its values).
-pub(crate) fn expert_plan(mdp: &TabularMdp, reward: &Reward) -> Result<solvers::Plan> {
-    let warm = solvers::ValueIteration { tolerance: 1e-4, ..Default::default() }.plan(mdp, reward, None)?;
-    Ok(solvers::PolicyIteration::default().plan(mdp, reward, Some(&warm.values))?)
 }
 
 #[cfg(test)]

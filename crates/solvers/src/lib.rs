@@ -230,3 +230,12 @@ impl<P: Planner + ?Sized> PreparedPlanner for Unprepared<'_, P> {
         self.planner.plan(self.mdp, reward, warm_start)
     }
 }
+
+/// The optimal plan, exactly: value iteration to a loose bound (tolerance 1e-4), then
+/// policy iteration from its values, which ends on a policy whose values solve
+/// Bellman's equation up to the sparse LU's rounding ([`Plan::suboptimality`] bounds
+/// the rest). What the CLI's `solve` and the experiments' experts use.
+pub fn optimal_plan(mdp: &TabularMdp, reward: &Reward) -> Result<Plan> {
+    let warm = ValueIteration { tolerance: 1e-4, ..ValueIteration::default() }.plan(mdp, reward, None)?;
+    PolicyIteration::default().plan(mdp, reward, Some(&warm.values))
+}
