@@ -32,15 +32,9 @@ pub fn mu_expert_empirical(mdp: &TabularMdp, features: &Features, demonstrations
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mdp_core::{MdpError, Transition, epsilon_horizon, sample_trajectories};
+    use crate::test_support::two_states;
+    use mdp_core::{MdpError, epsilon_horizon, sample_trajectories};
     use rand::{SeedableRng, rngs::StdRng};
-
-    /// Two states; action 0 stays, action 1 switches; start in state 0; one-hot features.
-    fn two_states() -> (TabularMdp, Features) {
-        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
-        let mdp = TabularMdp::new(2, 2, 0.9, vec![1.0, 0.0], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
-        (mdp, Features::from_rows(&[vec![1.0, 0.0], vec![0.0, 1.0]]).unwrap())
-    }
 
     fn traj(states: Vec<usize>) -> Trajectory {
         Trajectory { states, actions: None }

@@ -95,6 +95,8 @@ mod error;
 mod expert;
 mod geometry;
 mod learn;
+#[cfg(test)]
+mod test_support;
 
 pub use baselines::{mimic, parameterized_majority, parameterized_stochastic};
 pub use error::{IrlError, Result};

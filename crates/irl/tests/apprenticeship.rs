@@ -3,11 +3,13 @@
 //! (`Mixture::feature_expectations`), the closest-point QP (duality with Eq. 10-12),
 //! the guarantee of Eq. 6-9 and Eq. 13.
 
+mod common;
+
 use envs_gridworld::{Gridworld, GridworldConfig};
 use irl::{
     Config, IrlError, Method, Outcome, Termination, apprenticeship, best_policy, closest_point, mu_expert_exact,
 };
-use mdp_core::{Features, Policy, TabularMdp, Transition, dot};
+use mdp_core::{Features, Policy, TabularMdp, dot};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use solvers::{Planner, PolicyIteration, ValueIteration};
 
@@ -24,23 +26,11 @@ fn diff(a: &[f64], b: &[f64]) -> Vec<f64> {
     a.iter().zip(b).map(|(x, y)| x - y).collect()
 }
 
-/// A random MDP\R: `n` states, `a` actions, 3 successors per (state, action), `k`
-/// random features in [0, 1], uniform start, and true weights with `||w*||_1 = 1`.
+/// A random MDP\R (see `common::random_mdp`) and true weights with `||w*||_1 = 1`,
+/// drawn from the same stream after it.
 fn random_mdp(seed: u64, n: usize, a: usize, k: usize, gamma: f64) -> (TabularMdp, Features, Vec<f64>) {
     let mut rng = StdRng::seed_from_u64(seed);
-    let mut transitions = Vec::new();
-    for state in 0..n {
-        for action in 0..a {
-            let p: Vec<f64> = (0..3).map(|_| rng.random::<f64>() + 0.05).collect();
-            let total: f64 = p.iter().sum();
-            for p in p {
-                let next_state = rng.random_range(0..n);
-                transitions.push(Transition { state, action, next_state, probability: p / total });
-            }
-        }
-    }
-    let mdp = TabularMdp::new(n, a, gamma, vec![1.0 / n as f64; n], transitions).unwrap();
-    let features = Features::state(n, k, (0..n * k).map(|_| rng.random::<f64>()).collect()).unwrap();
+    let (mdp, features) = common::random_mdp(&mut rng, n, a, k, gamma);
     let w: Vec<f64> = (0..k).map(|_| rng.random::<f64>() * 2.0 - 1.0).collect();
     let l1: f64 = w.iter().map(|x| x.abs()).sum();
     (mdp, features, w.iter().map(|x| x / l1).collect())

@@ -4,12 +4,14 @@
 //! (the dual side of LPAL's LP), the multiplicative-weights regret bound, and the
 //! soft Bellman equation recomputed here from the transition probabilities.
 
+mod common;
+
 use envs_gridworld::{Gridworld, GridworldConfig};
 use irl::{
     BeyondOutcome, IrlError, LpalConfig, MaxEntConfig, MwalConfig, complement_expectations, game_margin, lpal,
     lpal_solution, maxent, mu_expert_exact, mwal, mwal_regret_bound, soft_plan, split_signed_weights, with_complements,
 };
-use mdp_core::{Features, Mixture, Policy, TabularMdp, Transition, dot, feature_expectations};
+use mdp_core::{Features, Mixture, Policy, TabularMdp, dot, feature_expectations};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use solvers::{Planner, PolicyIteration};
 
@@ -18,24 +20,8 @@ const LP_TOL: f64 = 1e-6;
 /// Round-off in recomputed values.
 const ROUND_OFF: f64 = 1e-9;
 
-/// A random MDP\R: `n` states, `a` actions, 3 successors per (state, action), `k`
-/// random features in [0, 1], uniform start.
 fn random_mdp(seed: u64, n: usize, a: usize, k: usize, gamma: f64) -> (TabularMdp, Features) {
-    let mut rng = StdRng::seed_from_u64(seed);
-    let mut transitions = Vec::new();
-    for state in 0..n {
-        for action in 0..a {
-            let p: Vec<f64> = (0..3).map(|_| rng.random::<f64>() + 0.05).collect();
-            let total: f64 = p.iter().sum();
-            for p in p {
-                let next_state = rng.random_range(0..n);
-                transitions.push(Transition { state, action, next_state, probability: p / total });
-            }
-        }
-    }
-    let mdp = TabularMdp::new(n, a, gamma, vec![1.0 / n as f64; n], transitions).unwrap();
-    let features = Features::state(n, k, (0..n * k).map(|_| rng.random::<f64>()).collect()).unwrap();
-    (mdp, features)
+    common::random_mdp(&mut StdRng::seed_from_u64(seed), n, a, k, gamma)
 }
 
 /// Weights in the simplex (what LPAL and MWAL assume).
