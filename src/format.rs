@@ -76,11 +76,98 @@ pub struct MdpJson {
     pub initial: Vec<f64>,
     /// `[state, action, next_state, probability]` rows; repeated triples add up.
     pub transitions: Vec<[f64; 4]>,
-    /// One row of `k` feature values in `[0, 1]` per state.
-    pub features: Vec<Vec<f64>>,
+    /// The state features: dense rows or the sparse form.
+    pub features: FeaturesJson,
     /// The true weights, `k` values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reward_weights: Option<Vec<f64>>,
+}
+
+/// The `features` field of a JSON MDP file: one row of `k` values per state, or the
+/// sparse form `{"n_features": k, "rows": [[[index, value], ...], ...]}`.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum FeaturesJson {
+    /// One row of `k` feature values in `[0, 1]` per state.
+    Dense(Vec<Vec<f64>>),
+    /// The non-zero features of each state.
+    Sparse(SparseFeaturesJson),
+}
+
+/// The sparse form of the `features` field.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SparseFeaturesJson {
+    /// The dimension `k`.
+    pub n_features: usize,
+    /// One list of `[feature index, value]` pairs per state; unlisted features are 0.
+    pub rows: Vec<Vec<FeaturePair>>,
+}
+
+/// One `[index, value]` pair of the sparse form. The index is read as a number, so
+/// that a non-integer gets an error naming its state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeaturePair {
+    /// The feature index, an integer in `0..k`.
+    pub index: f64,
+    /// The feature value, in `[0, 1]`.
+    pub value: f64,
+}
+
+impl Serialize for FeaturePair {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        [self.index, self.value].serialize(serializer)
+    }
+}
+
+/// A list of exactly two numbers; another length is an error at its path
+/// (`features.rows[3][0]: invalid length 3, expected ...`).
+impl<'de> Deserialize<'de> for FeaturePair {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        use serde::de::Error;
+        struct Pair;
+        impl<'de> serde::de::Visitor<'de> for Pair {
+            type Value = FeaturePair;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a pair [feature index, value]")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<FeaturePair, A::Error> {
+                let index = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(0, &self))?;
+                let value = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(1, &self))?;
+                let mut len = 2;
+                while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {
+                    len += 1;
+                }
+                if len != 2 {
+                    return Err(A::Error::invalid_length(len, &self));
+                }
+                Ok(FeaturePair { index, value })
+            }
+        }
+        deserializer.deserialize_seq(Pair)
+    }
+}
+
+/// A JSON array is the dense form, an object the sparse form; errors keep their path
+/// (`features[3][1]`, `features.rows[2][0]`).
+impl<'de> Deserialize<'de> for FeaturesJson {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        use serde::de::value::{MapAccessDeserializer, SeqAccessDeserializer};
+        struct Form;
+        impl<'de> serde::de::Visitor<'de> for Form {
+            type Value = FeaturesJson;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a list of feature rows or an object {\"n_features\": k, \"rows\": [...]}")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> std::result::Result<FeaturesJson, A::Error> {
+                Vec::deserialize(SeqAccessDeserializer::new(seq)).map(FeaturesJson::Dense)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> std::result::Result<FeaturesJson, A::Error> {
+                SparseFeaturesJson::deserialize(MapAccessDeserializer::new(map)).map(FeaturesJson::Sparse)
+            }
+        }
+        deserializer.deserialize_any(Form)
+    }
 }
 
 /// Reads an MDP file: `.npz` by extension (or by its zip signature), JSON otherwise.
@@ -94,6 +181,7 @@ pub fn read_mdp(path: &Path) -> Result<MdpFile> {
         read_npz(path, io::Cursor::new(bytes))
     } else {
         let json: MdpJson = parse_json(path, &bytes)?;
+        drop(bytes); // the file's text is not needed any more (hundreds of MB at scale)
         mdp_from_json(path, json)
     }
 }
@@ -123,34 +211,71 @@ fn json_message(e: &serde_path_to_error::Error<serde_json::Error>) -> String {
 
 /// Converts a parsed JSON MDP file into the checked types.
 pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
-    let index = |row: usize, what: &str, x: f64| -> Result<usize> {
-        if x.is_finite() && x >= 0.0 && x.fract() == 0.0 && x < u32::MAX as f64 {
-            Ok(x as usize)
-        } else {
-            Err(FormatError::invalid(path, format!("transition row {row}: {what} {x} is not a non-negative integer")))
+    let is_index = |x: f64| x.is_finite() && x >= 0.0 && x.fract() == 0.0 && x < u32::MAX as f64;
+    for (row, &[s, a, next, _]) in json.transitions.iter().enumerate() {
+        for (what, x) in [("state", s), ("action", a), ("next state", next)] {
+            if !is_index(x) {
+                return Err(FormatError::invalid(
+                    path,
+                    format!("transition row {row}: {what} {x} is not a non-negative integer"),
+                ));
+            }
         }
-    };
-    let mut transitions = Vec::with_capacity(json.transitions.len());
-    for (row, &[s, a, next, p]) in json.transitions.iter().enumerate() {
-        transitions.push(Transition {
-            state: index(row, "state", s)?,
-            action: index(row, "action", a)?,
-            next_state: index(row, "next state", next)?,
-            probability: p,
-        });
     }
+    // Converted lazily: a copy of the whole list would double its memory at scale.
+    let transitions = json.transitions.into_iter().map(|[s, a, next, p]| Transition {
+        state: s as usize,
+        action: a as usize,
+        next_state: next as usize,
+        probability: p,
+    });
     let mdp = TabularMdp::new(json.states, json.actions, json.discount, json.initial, transitions)
         .map_err(|e| FormatError::invalid(path, mdp_message(e)))?;
-    if json.features.len() != json.states {
+    let n_rows = match &json.features {
+        FeaturesJson::Dense(rows) => rows.len(),
+        FeaturesJson::Sparse(sparse) => sparse.rows.len(),
+    };
+    if n_rows != json.states {
         return Err(FormatError::invalid(
             path,
-            format!("features has {} rows, expected {} (one per state)", json.features.len(), json.states),
+            format!("features has {n_rows} rows, expected {} (one per state)", json.states),
         ));
     }
-    let features = Features::from_rows(&json.features).map_err(|e| FormatError::invalid(path, e))?;
+    let features = match &json.features {
+        FeaturesJson::Dense(rows) => Features::from_rows(rows),
+        FeaturesJson::Sparse(sparse) => {
+            check_sparse_indices(path, sparse)?;
+            let rows = sparse.rows.iter().map(|row| row.iter().map(|pair| (pair.index as usize, pair.value)));
+            Features::sparse_state(json.states, sparse.n_features, rows)
+        }
+    }
+    .map_err(|e| FormatError::invalid(path, e))?;
     let reward_weights =
         json.reward_weights.map(|w| check_weights(path, "reward_weights", w, features.n_features())).transpose()?;
     Ok(MdpFile { mdp, features, reward_weights })
+}
+
+/// Every index of the sparse form is an integer below `k` (the rest is checked by
+/// [`Features::sparse_state`]).
+fn check_sparse_indices(path: &Path, sparse: &SparseFeaturesJson) -> Result<()> {
+    let k = sparse.n_features;
+    for (state, row) in sparse.rows.iter().enumerate() {
+        for &FeaturePair { index, .. } in row {
+            if !(index.is_finite() && index >= 0.0 && index.fract() == 0.0) {
+                return Err(FormatError::invalid(
+                    path,
+                    format!("feature index {index} of state {state} is not a non-negative integer"),
+                ));
+            }
+            if index >= k as f64 {
+                return Err(FormatError::invalid(
+                    path,
+                    format!("feature {index} of state {state} is out of range (there are {k} features)"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// mdp-core's messages, with "transition i" spelled as the file's "transition row i".
@@ -339,8 +464,28 @@ fn fortran_to_c(shape: &[usize], values: &[f64]) -> Vec<f64> {
 // ---------------------------------------------------------------------------------
 // Writing
 
-/// Writes an MDP file as JSON (the inverse of [`read_mdp`] for state features).
+/// At most this many feature values (`S k`) are written in the dense form by
+/// `apprentice gridworld`; larger maps need the sparse form.
+pub const DENSE_FEATURES_MAX: usize = 1 << 26;
+
+/// Writes an MDP file as JSON with dense feature rows (the inverse of [`read_mdp`] for
+/// state features). It allocates `S k` numbers: see [`mdp_to_json_sparse`].
 pub fn mdp_to_json(mdp: &TabularMdp, features: &Features, reward_weights: Option<&[f64]>) -> MdpJson {
+    let rows = (0..mdp.n_states()).map(|s| features.to_dense(s, 0)).collect();
+    mdp_json_with(mdp, FeaturesJson::Dense(rows), reward_weights)
+}
+
+/// Writes an MDP file as JSON with the sparse form of the features (the non-zeros of
+/// each state), whatever the storage of `features`.
+pub fn mdp_to_json_sparse(mdp: &TabularMdp, features: &Features, reward_weights: Option<&[f64]>) -> MdpJson {
+    let rows = (0..mdp.n_states())
+        .map(|s| features.row(s, 0).iter().map(|(index, value)| FeaturePair { index: index as f64, value }).collect())
+        .collect();
+    let sparse = SparseFeaturesJson { n_features: features.n_features(), rows };
+    mdp_json_with(mdp, FeaturesJson::Sparse(sparse), reward_weights)
+}
+
+fn mdp_json_with(mdp: &TabularMdp, features: FeaturesJson, reward_weights: Option<&[f64]>) -> MdpJson {
     let mut transitions = Vec::new();
     for s in 0..mdp.n_states() {
         let block = mdp.block(s);
@@ -358,7 +503,7 @@ pub fn mdp_to_json(mdp: &TabularMdp, features: &Features, reward_weights: Option
         discount: mdp.gamma(),
         initial: mdp.initial().to_vec(),
         transitions,
-        features: (0..mdp.n_states()).map(|s| features.phi(s, 0).to_vec()).collect(),
+        features,
         reward_weights: reward_weights.map(<[f64]>::to_vec),
     }
 }
@@ -366,7 +511,7 @@ pub fn mdp_to_json(mdp: &TabularMdp, features: &Features, reward_weights: Option
 /// Serialises an [`MdpJson`] compactly, indices as integers.
 pub fn mdp_json_bytes(json: &MdpJson) -> Vec<u8> {
     use std::fmt::Write;
-    let mut out = String::with_capacity(64 + json.transitions.len() * 24 + json.features.len() * 8);
+    let mut out = String::with_capacity(64 + json.transitions.len() * 24 + json.initial.len() * 16);
     let num = |x: f64| serde_json::to_string(&x).expect("finite");
     let list = |xs: &[f64]| format!("[{}]", xs.iter().map(|&x| compact(x)).collect::<Vec<_>>().join(","));
     write!(out, "{{\"states\":{},\"actions\":{},\"discount\":{},", json.states, json.actions, num(json.discount))
@@ -376,12 +521,26 @@ pub fn mdp_json_bytes(json: &MdpJson) -> Vec<u8> {
         let sep = if i == 0 { "\n" } else { ",\n" };
         write!(out, "{sep}[{},{},{},{}]", s as u64, a as u64, next as u64, num(p)).expect("string");
     }
-    out.push_str("],\n\"features\":[");
-    for (i, row) in json.features.iter().enumerate() {
-        let sep = if i == 0 { "\n" } else { ",\n" };
-        write!(out, "{sep}{}", list(row)).expect("string");
+    match &json.features {
+        FeaturesJson::Dense(rows) => {
+            out.push_str("],\n\"features\":[");
+            for (i, row) in rows.iter().enumerate() {
+                let sep = if i == 0 { "\n" } else { ",\n" };
+                write!(out, "{sep}{}", list(row)).expect("string");
+            }
+            out.push(']');
+        }
+        FeaturesJson::Sparse(sparse) => {
+            write!(out, "],\n\"features\":{{\"n_features\":{},\"rows\":[", sparse.n_features).expect("string");
+            for (i, row) in sparse.rows.iter().enumerate() {
+                let sep = if i == 0 { "\n" } else { ",\n" };
+                let pairs: Vec<String> =
+                    row.iter().map(|pair| format!("[{},{}]", pair.index as u64, compact(pair.value))).collect();
+                write!(out, "{sep}[{}]", pairs.join(",")).expect("string");
+            }
+            out.push_str("]}");
+        }
     }
-    out.push(']');
     if let Some(w) = &json.reward_weights {
         write!(out, ",\n\"reward_weights\":{}", list(w)).expect("string");
     }

@@ -436,8 +436,8 @@ fn check_recorded_features(path: &Path, world: &HighwayMdp) -> Result<(), Failur
         for (step, (row, &s)) in rows.iter().zip(&t.states).enumerate() {
             let recorded: Vec<f64> =
                 row.as_array().into_iter().flatten().filter_map(serde_json::Value::as_f64).collect();
-            let phi = world.features().phi(s, 0);
-            if recorded.len() != phi.len() || recorded.iter().zip(phi).any(|(a, b)| (a - b).abs() > 1e-9) {
+            let phi = world.features().to_dense(s, 0);
+            if recorded.len() != phi.len() || recorded.iter().zip(&phi).any(|(a, b)| (a - b).abs() > 1e-9) {
                 return Err(input(format!(
                     "{}: trajectory {i}, step {step}: the recorded features are not those of state {s} \
                      (recorded with another version of the simulator?)",

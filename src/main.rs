@@ -133,6 +133,10 @@ struct GridworldArgs {
     /// Seed of the true weights.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Write the features in the sparse form (the one non-zero of each state) instead
+    /// of dense rows; needed when states x features exceeds 2^26.
+    #[arg(long)]
+    sparse_features: bool,
     /// Output file (default: stdout).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -257,8 +261,26 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
         gamma: args.discount,
         ..Default::default()
     };
+    config.validate().map_err(input)?;
+    let dense_values = (config.size * config.size).saturating_mul(config.n_macrocells());
+    if !args.sparse_features && dense_values > format::DENSE_FEATURES_MAX {
+        return Err(input(format!(
+            "--size {} --macrocell {} makes {} states x {} features = {dense_values} dense feature values \
+             (more than {}); pass --sparse-features to write the sparse form",
+            config.size,
+            config.macrocell,
+            config.size * config.size,
+            config.n_macrocells(),
+            format::DENSE_FEATURES_MAX,
+        )));
+    }
     let world = envs_gridworld::Gridworld::new(&config, args.seed).map_err(input)?;
-    let json = format::mdp_to_json(world.mdp(), world.features(), Some(world.true_weights()));
+    let (mdp, features, w) = (world.mdp(), world.features(), Some(world.true_weights()));
+    let json = if args.sparse_features {
+        format::mdp_to_json_sparse(mdp, features, w)
+    } else {
+        format::mdp_to_json(mdp, features, w)
+    };
     let bytes = format::mdp_json_bytes(&json);
     match &args.out {
         Some(path) => write_atomically(path, &bytes).map_err(|e| input(format!("{}: {e}", path.display()))),

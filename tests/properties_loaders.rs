@@ -25,7 +25,9 @@
 use std::io::Write;
 use std::path::Path;
 
-use apprentice::format::{FormatError, demos_to_json, mdp_json_bytes, mdp_to_json, read_demos, read_mdp, read_weights};
+use apprentice::format::{
+    FormatError, demos_to_json, mdp_json_bytes, mdp_to_json, mdp_to_json_sparse, read_demos, read_mdp, read_weights,
+};
 use mdp_core::{Features, TabularMdp, Trajectory, Transition};
 use proptest::prelude::*;
 use proptest::sample::Index;
@@ -98,8 +100,11 @@ fn small_mdp() -> impl Strategy<Value = Small> {
     })
 }
 
+/// The JSON file of `small`, with the sparse form of the features when its number of
+/// states is odd (so both forms are mutated).
 fn mdp_json(small: &Small) -> Vec<u8> {
-    mdp_json_bytes(&mdp_to_json(&small.mdp, &small.features, small.weights.as_deref()))
+    let to_json = if small.mdp.n_states() % 2 == 1 { mdp_to_json_sparse } else { mdp_to_json };
+    mdp_json_bytes(&to_json(&small.mdp, &small.features, small.weights.as_deref()))
 }
 
 /// Valid demonstrations for an MDP's sizes: 1 to 4 trajectories of 1 to 6 steps, with
@@ -186,7 +191,7 @@ fn npz_arrays(small: &Small) -> Vec<Npy> {
             }
         }
     }
-    let phi_values: Vec<f64> = (0..n).flat_map(|s| phi.phi(s, 0).to_vec()).collect();
+    let phi_values: Vec<f64> = (0..n).flat_map(|s| phi.to_dense(s, 0)).collect();
     let mut arrays = vec![
         Npy::f64("P", &[m as u64, n as u64, n as u64], &p),
         Npy::f64("phi", &[n as u64, k as u64], &phi_values),
@@ -561,6 +566,9 @@ fn check_input(dir: &Path, input: &Input) -> Result<(), TestCaseError> {
             let read = read_mdp(&path).unwrap();
             prop_assert_eq!(read.mdp.n_states(), small.mdp.n_states());
             prop_assert_eq!(read.features.n_features(), small.features.n_features());
+            for s in 0..small.mdp.n_states() {
+                prop_assert_eq!(read.features.to_dense(s, 0), small.features.to_dense(s, 0));
+            }
             let mut mutated = mutate_json(&valid, values);
             mutate_bytes(&mut mutated, bytes);
             std::fs::write(&path, &mutated).unwrap();

@@ -7,6 +7,10 @@
 //! leaves the agent where it is. Feature `i` indicates macrocell `i` (one-hot), the
 //! discount is 0.99 and the start state is uniform over all cells.
 //!
+//! The features are stored sparsely (one non-zero per state), so an instance takes
+//! `O(S)` memory whatever the number of macrocells: a 1024 x 1024 grid with 4096
+//! macrocells holds about 20 MB of features next to its transition table.
+//!
 //! # Reading of "results in a random move"
 //! The random move is uniform over the four compass directions and may coincide with
 //! the intended one, so the intended move happens with probability
@@ -174,7 +178,7 @@ impl Gridworld {
         &self.mdp
     }
 
-    /// One-hot macrocell features.
+    /// One-hot macrocell features, stored sparsely.
     pub fn features(&self) -> &Features {
         &self.features
     }
@@ -245,14 +249,11 @@ fn build_mdp(config: &GridworldConfig) -> Result<TabularMdp, MdpError> {
     TabularMdp::new(n_states, 4, config.gamma, vec![1.0 / n_states as f64; n_states], transitions)
 }
 
+/// One-hot macrocell indicators, stored sparsely: `O(S)` memory whatever the number of
+/// macrocells.
 fn build_features(config: &GridworldConfig) -> Result<Features, MdpError> {
-    let k = config.n_macrocells();
     let n_states = config.size * config.size;
-    let mut values = vec![0.0; n_states * k];
-    for s in 0..n_states {
-        values[s * k + macrocell_of(config, s)] = 1.0;
-    }
-    Features::state(n_states, k, values)
+    Features::sparse_state(n_states, config.n_macrocells(), (0..n_states).map(|s| [(macrocell_of(config, s), 1.0)]))
 }
 
 #[cfg(test)]
@@ -266,12 +267,16 @@ mod tests {
         let n = config.size;
         assert_eq!(mdp.n_states(), n * n);
         assert_eq!(mdp.n_actions(), 4);
-        for s in 0..mdp.n_states() {
+        assert!(world.features().is_sparse());
+        assert_eq!(world.features().n_stored(), mdp.n_states());
+        let regions = world.regions();
+        for (s, &region) in regions.iter().enumerate() {
+            assert_eq!(world.features().row(s, 0).iter().collect::<Vec<_>>(), [(region, 1.0)]);
             for a in 0..4 {
                 let sum: f64 = mdp.block(s).row(a).iter().sum();
                 assert!((sum - 1.0).abs() < 1e-12, "row ({s}, {a}) sums to {sum}");
             }
-            let phi = world.features().phi(s, 0);
+            let phi = world.features().to_dense(s, 0);
             assert_eq!(phi.iter().filter(|&&x| x > 0.5).count(), 1);
             assert!(phi.iter().all(|&x| x.abs() < 1e-15 || (x - 1.0).abs() < 1e-15));
         }

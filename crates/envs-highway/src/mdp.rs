@@ -249,7 +249,7 @@ mod tests {
         let mut sim = Highway::new(&small(), 11).unwrap();
         for t in 0..300 {
             let s = world.space().encode(&sim).unwrap();
-            assert_eq!(world.features().phi(s, 0), &sim.features()[..], "tick {t}");
+            assert_eq!(world.features().to_dense(s, 0), sim.features(), "tick {t}");
             sim.step(Lane::ALL[(t / 7) % 5]);
         }
     }

@@ -81,7 +81,7 @@ fn every_state_and_action_steps_inside_the_table() {
     for state in 0..space.n_states() {
         let s = space.state(state);
         let sim = Highway::at(world.config(), &s, state as u64).unwrap();
-        assert_eq!(world.features().phi(state, 0), &sim.features()[..], "{s:?}");
+        assert_eq!(world.features().to_dense(state, 0), sim.features(), "{s:?}");
         for action in Lane::ALL {
             let mut next = Highway::at(world.config(), &s, state as u64 * 5 + action.index() as u64).unwrap();
             next.step(action);

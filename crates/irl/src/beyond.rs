@@ -154,8 +154,8 @@ pub fn with_complements(features: &Features) -> Result<Features> {
     };
     let mut values = Vec::with_capacity(rows * 2 * k);
     for row in 0..rows {
-        let phi = features.phi(row / n_actions, row % n_actions);
-        values.extend_from_slice(phi);
+        let phi = features.to_dense(row / n_actions, row % n_actions);
+        values.extend_from_slice(&phi);
         values.extend(phi.iter().map(|x| 1.0 - x));
     }
     Ok(match features.kind() {
@@ -287,7 +287,7 @@ mod tests {
         let mdp = TabularMdp::new(2, 2, 0.9, vec![1.0, 0.0], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
         let phi = Features::from_rows(&[vec![1.0, 0.25], vec![0.0, 0.5]]).unwrap();
         let both = with_complements(&phi).unwrap();
-        assert_eq!(both.phi(1, 0), &[0.0, 0.5, 1.0, 0.5]);
+        assert_eq!(both.to_dense(1, 0), [0.0, 0.5, 1.0, 0.5]);
         let policy = Policy::deterministic(vec![1, 0], 2).unwrap();
         let mu = feature_expectations(&mdp, &phi, &policy).unwrap();
         let extended = feature_expectations(&mdp, &both, &policy).unwrap();

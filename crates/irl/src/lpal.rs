@@ -148,12 +148,10 @@ fn lpal_with(
                     vals.push(-gamma * p);
                 }
             }
-            for (i, &f) in features.phi(s, a).iter().enumerate() {
-                if f != 0.0 {
-                    rows.push(margin + i);
-                    cols.push(col);
-                    vals.push(-f);
-                }
+            for (i, f) in features.row(s, a).iter() {
+                rows.push(margin + i);
+                cols.push(col);
+                vals.push(-f);
             }
             rows.push(bound + col);
             cols.push(col);

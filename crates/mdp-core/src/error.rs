@@ -121,6 +121,40 @@ pub enum MdpError {
         /// The offending value.
         value: f64,
     },
+    /// A sparse feature row names a feature index `>= k`.
+    #[error("feature {feature} of {row} is out of range (there are {n_features} features)")]
+    FeatureIndex {
+        /// `"state 3"` or `"state 3, action 1"`.
+        row: String,
+        /// The offending index.
+        feature: usize,
+        /// `k`.
+        n_features: usize,
+    },
+    /// A sparse feature row lists the same feature twice.
+    #[error("feature {feature} of {row} is given twice")]
+    DuplicateFeature {
+        /// `"state 3"` or `"state 3, action 1"`.
+        row: String,
+        /// The repeated index.
+        feature: usize,
+    },
+    /// A sparse feature map has the wrong number of rows.
+    #[error("feature map has {got} rows, expected {expected}")]
+    FeatureRows {
+        /// Rows given.
+        got: usize,
+        /// One per state (or per `(state, action)`).
+        expected: usize,
+    },
+    /// More features than the sparse index type holds.
+    #[error("{n_features} features is more than the supported maximum of {max} for sparse features")]
+    TooManyFeatures {
+        /// Number of features given.
+        n_features: usize,
+        /// Largest supported number.
+        max: usize,
+    },
     /// A reward weight is NaN or infinite.
     #[error("reward weight {index} is {value}, expected a finite number")]
     Weight {

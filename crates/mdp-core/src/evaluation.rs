@@ -168,7 +168,9 @@ pub fn policy_reward(reward: &Reward, policy: &Policy) -> Vec<f64> {
         .collect()
 }
 
-/// `mu = sum_s d(s) sum_a pi(a|s) phi(s, a)` for a visitation `d`.
+/// `mu = sum_s d(s) sum_a pi(a|s) phi(s, a)` for a visitation `d`: `O(k)` work per
+/// `(state, action)` the policy uses with dense features, `O(nnz)` of its row with
+/// sparse ones.
 pub fn features_from_visitation(features: &Features, policy: &Policy, visitation: &[f64]) -> Vec<f64> {
     let mut mu = vec![0.0; features.n_features()];
     for (s, &ds) in visitation.iter().enumerate() {
@@ -177,7 +179,7 @@ pub fn features_from_visitation(features: &Features, policy: &Policy, visitation
         }
         policy.for_each_action(s, |a, p| {
             let w = ds * p;
-            mu.iter_mut().zip(features.phi(s, a)).for_each(|(m, f)| *m += w * f);
+            features.row(s, a).add_scaled_to(&mut mu, w);
         });
     }
     mu

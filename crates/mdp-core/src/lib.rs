@@ -17,6 +17,16 @@
 //! the sparsity pattern and the symbolic LU of that matrix once per MDP (it does not
 //! depend on the policy) and refactorises numerically per policy.
 //!
+//! # Memory of feature maps
+//! [`Features`] stores `phi` densely (`8 k` bytes per state, or per `(state, action)`)
+//! or sparsely as compressed sparse rows ([`Features::sparse_state`]: a `u32` index and
+//! an `f64` value per non-zero, plus an 8-byte row start, `12 nnz + 8` bytes per row).
+//! One-hot features such as the gridworld's macrocells need the sparse form at scale:
+//! a 1024 x 1024 grid with 4096 macrocell features takes 20 MB sparse, 34 GB dense.
+//! Consumers read rows through [`FeatureRow`] (non-zeros by increasing index, `dot`,
+//! `add_scaled_to`), so both storages give the same numbers; the rewards and feature
+//! expectations cost `O(nnz)` when sparse.
+//!
 //! # Example
 //! ```
 //! use mdp_core::{feature_expectations, Features, Policy, TabularMdp, Transition};
@@ -50,7 +60,7 @@ pub use evaluation::{
     Certified, Evaluator, ITERATIVE_MAX_ITERATIONS, IterativeEvaluator, PolicySystem, discounted_visitation,
     feature_expectations, features_from_visitation, objective, policy_reward, policy_values,
 };
-pub use features::{FeatureKind, Features, Reward, dot};
+pub use features::{FeatureKind, FeatureRow, Features, Reward, dot};
 pub use mdp::{SUM_TOLERANCE, SuccessorBlock, TabularMdp, Transition};
 pub use policy::{Mixture, Policy};
 pub use rollout::{

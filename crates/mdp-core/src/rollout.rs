@@ -145,7 +145,7 @@ pub fn empirical_feature_expectations(
         let mut discount = 1.0;
         for (t, &s) in trajectory.states.iter().enumerate() {
             let a = actions.map_or(0, |a| a[t]);
-            mu.iter_mut().zip(features.phi(s, a)).for_each(|(m, f)| *m += discount * f);
+            features.row(s, a).add_scaled_to(&mut mu, discount);
             discount *= gamma;
         }
     }

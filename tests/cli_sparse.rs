@@ -1,0 +1,178 @@
+//! The sparse form of an MDP file's `features` (docs/formats.md, "Sparse features"):
+//! `apprentice gridworld --sparse-features` writes it, every command gives the same
+//! output for it as for the dense rows, and bad sparse input gets a one-line error
+//! naming the state, exit code 2.
+
+mod common;
+
+use common::{check_input_error, random_mdp, run_ok, scratch, write};
+use serde_json::{Value, json};
+
+/// The same gridworld written in both forms, as (dense path, sparse path).
+fn gridworld_files(dir: &std::path::Path, size: &str, macrocell: &str, seed: &str) -> (String, String) {
+    let dense = dir.join("dense.json").to_str().unwrap().to_owned();
+    let sparse = dir.join("sparse.json").to_str().unwrap().to_owned();
+    let base = ["gridworld", "--size", size, "--macrocell", macrocell, "--seed", seed, "--out"];
+    run_ok(&[&base[..], &[dense.as_str()]].concat());
+    run_ok(&[&base[..], &[sparse.as_str(), "--sparse-features"]].concat());
+    (dense, sparse)
+}
+
+fn read(path: &str) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// `solve --json` and `learn --json --exact-expert` print the same bytes for both files.
+#[track_caller]
+fn check_same_output(dense: &str, sparse: &str) {
+    for command in [
+        &["solve", "--json"][..],
+        &["learn", "--json", "--exact-expert", "--max-iterations", "3"],
+        &["learn", "--json", "--exact-expert", "--max-iterations", "3", "--method", "max-margin"],
+    ] {
+        let with = |path: &str| run_ok(&[&command[..1], &["--mdp", path], &command[1..]].concat());
+        let (a, b) = (with(dense), with(sparse));
+        assert!(!a.is_empty());
+        assert_eq!(a, b, "apprentice {command:?} differs between the dense and the sparse file");
+    }
+}
+
+#[test]
+fn gridworld_files_in_both_forms_give_identical_output() {
+    let dir = scratch();
+    let (dense, sparse) = gridworld_files(dir.path(), "16", "4", "3");
+    let (d, s) = (read(&dense), read(&sparse));
+    for field in ["states", "actions", "discount", "initial", "transitions", "reward_weights"] {
+        assert_eq!(d[field], s[field], "{field}");
+    }
+    // One pair [macrocell, 1] per state, and the dense rows are its one-hot vectors.
+    assert_eq!(s["features"]["n_features"], 16);
+    let rows = s["features"]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 256);
+    for (state, (row, dense_row)) in rows.iter().zip(d["features"].as_array().unwrap()).enumerate() {
+        let (r, c) = (state / 16, state % 16);
+        assert_eq!(row, &json!([[(r / 4) * 4 + c / 4, 1]]), "state {state}");
+        let hot: Vec<usize> = dense_row
+            .as_array()
+            .unwrap()
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.as_f64() != Some(0.0))
+            .map(|(i, _)| i)
+            .collect();
+        assert_eq!(hot, [(r / 4) * 4 + c / 4], "state {state}");
+    }
+    check_same_output(&dense, &sparse);
+}
+
+#[test]
+fn general_sparse_features_give_identical_output() {
+    // Random features with zeros, listed in reverse order with some explicit zeros.
+    let mut file = random_mdp(5, 12, 3, 4, 0.9);
+    let mut rows = Vec::new();
+    for (s, row) in file["features"].as_array_mut().unwrap().iter_mut().enumerate() {
+        let mut pairs = Vec::new();
+        for (i, v) in row.as_array_mut().unwrap().iter_mut().enumerate().rev() {
+            if (s + i) % 3 == 0 {
+                *v = json!(0.0);
+                if s % 2 == 0 {
+                    pairs.push(json!([i, 0.0]));
+                }
+            } else {
+                pairs.push(json!([i, v]));
+            }
+        }
+        rows.push(Value::Array(pairs));
+    }
+    let dir = scratch();
+    let dense = write(dir.path(), "dense.json", &file.to_string());
+    file["features"] = json!({"n_features": 4, "rows": rows});
+    let sparse = write(dir.path(), "sparse.json", &file.to_string());
+    check_same_output(&dense, &sparse);
+}
+
+/// A valid 3-state, 2-action file (that of tests/cli_errors.rs) with sparse features.
+fn valid() -> Value {
+    json!({
+        "states": 3, "actions": 2, "discount": 0.9,
+        "initial": [1.0, 0.0, 0.0],
+        "transitions": [
+            [0, 0, 1, 0.7], [0, 0, 0, 0.3], [0, 1, 2, 1.0],
+            [1, 0, 1, 1.0], [1, 1, 0, 1.0],
+            [2, 0, 2, 1.0], [2, 1, 1, 0.5], [2, 1, 2, 0.5]
+        ],
+        "features": {"n_features": 2, "rows": [[[0, 1]], [[1, 1]], []]},
+        "reward_weights": [0.5, -0.5]
+    })
+}
+
+#[track_caller]
+fn check_features(features: Value, needles: &[&str]) {
+    let mut file = valid();
+    file["features"] = features;
+    let dir = scratch();
+    let path = write(dir.path(), "bad.json", &file.to_string());
+    check_input_error(&["solve", "--mdp", &path, "--json"], &[&["bad.json"][..], needles].concat());
+}
+
+#[test]
+fn the_valid_sparse_file_is_valid_and_equals_the_dense_one() {
+    let dir = scratch();
+    let sparse = write(dir.path(), "sparse.json", &valid().to_string());
+    let mut file = valid();
+    file["features"] = json!([[1, 0], [0, 1], [0, 0]]);
+    let dense = write(dir.path(), "dense.json", &file.to_string());
+    check_same_output(&dense, &sparse);
+    // Pairs in any order, listed zeros, indices written as 1.0.
+    let mut file = valid();
+    file["features"]["rows"] = json!([[[1, 0.0], [0, 1]], [[1.0, 1]], [[0, 0]]]);
+    let other = write(dir.path(), "other.json", &file.to_string());
+    check_same_output(&dense, &other);
+}
+
+#[test]
+fn bad_sparse_features_are_named() {
+    let rows = |rows: Value| json!({"n_features": 2, "rows": rows});
+    check_features(
+        rows(json!([[[0, 1]], [[2, 1]], []])),
+        &["feature 2 of state 1 is out of range (there are 2 features)"],
+    );
+    check_features(rows(json!([[[0, 1]], [], [[1, 0.5], [1, 0.5]]])), &["feature 1 of state 2 is given twice"]);
+    check_features(
+        rows(json!([[[0, 1]], [[1, 1.5]], []])),
+        &["feature 1 of state 1 is 1.5, expected a value in [0, 1]"],
+    );
+    check_features(rows(json!([[[0, -0.25]], [], []])), &["feature 0 of state 0 is -0.25, expected a value in [0, 1]"]);
+    check_features(rows(json!([[[0, 1]], [[1, 1]]])), &["features has 2 rows, expected 3 (one per state)"]);
+    check_features(rows(json!([[], [], [], []])), &["features has 4 rows, expected 3 (one per state)"]);
+    check_features(rows(json!([[], [[0.5, 1]], []])), &["feature index 0.5 of state 1 is not a non-negative integer"]);
+    check_features(rows(json!([[], [], [[-1, 1]]])), &["feature index -1 of state 2 is not a non-negative integer"]);
+    check_features(rows(json!([[], [], [[1e20, 1]]])), &["of state 2 is out of range (there are 2 features)"]);
+    check_features(rows(json!([[[0, 1, 2]], [], []])), &["features.rows[0][0]"]);
+    check_features(rows(json!([[], ["a"], []])), &["features.rows[1][0]"]);
+    check_features(json!({"n_features": 2, "rows": [[], [], []], "extra": 1}), &["unknown field `extra`"]);
+    check_features(json!({"rows": [[], [], []]}), &["missing field `n_features`"]);
+    check_features(json!({"n_features": -1, "rows": [[], [], []]}), &["features.n_features"]);
+    check_features(json!({"n_features": 0, "rows": [[], [], []]}), &["feature vector is empty"]);
+    check_features(json!({"n_features": 3, "rows": [[], [], []]}), &["reward_weights has 2 values, expected 3"]);
+    check_features(json!(5), &["features", "a list of feature rows or an object"]);
+    // The dense form keeps its messages.
+    check_features(json!([[1, 0], [0, 2], [0, 0]]), &["feature 1 of state 1 is 2"]);
+    check_features(json!([[1, 0], [0], [0, 0]]), &["features of state 1 have 1 values, expected 2"]);
+}
+
+#[test]
+fn a_huge_dense_gridworld_is_refused_before_it_is_built() {
+    let dir = scratch();
+    let out = dir.path().join("grid.json");
+    let out = out.to_str().unwrap();
+    let start = std::time::Instant::now();
+    check_input_error(
+        &["gridworld", "--size", "1024", "--out", out],
+        &["1048576 states x 4096 features", "--sparse-features"],
+    );
+    assert!(start.elapsed().as_secs() < 5, "the refusal took {:?}", start.elapsed());
+    assert!(!std::path::Path::new(out).exists(), "no file is written");
+    // Bad flags are still reported before the size.
+    check_input_error(&["gridworld", "--size", "1024", "--slip", "2", "--out", out], &["slip = 2 is invalid"]);
+}
