@@ -339,6 +339,7 @@ pub(crate) struct Numeric {
     inv_diag: Vec<Vec<f64>>,
     lu: Option<DenseLu>,
     work: Vec<Work>,
+    krylov: Krylov,
 }
 
 #[derive(Debug, Clone)]
@@ -361,6 +362,7 @@ impl Numeric {
                 .iter()
                 .map(|l| Work { x: vec![0.0; l.n()], b: vec![0.0; l.n()], r: vec![0.0; l.n()] })
                 .collect(),
+            krylov: Krylov::default(),
         }
     }
 
@@ -521,6 +523,10 @@ impl Numeric {
     /// Restarted GMRES on `M x = b`, right-preconditioned by the V-cycle, from `x`; stops
     /// when the (recurrence) 2-norm of the residual is at most `target` or after
     /// `max_iterations` inner iterations. Returns the inner iterations done.
+    ///
+    /// The Krylov basis lives in `self.krylov`, allocated on first use and kept: a fresh
+    /// allocation of `RESTART + 3` vectors per call made the page faults of large MDPs
+    /// show in profiles.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn gmres(
         &mut self,
@@ -534,34 +540,34 @@ impl Numeric {
     ) -> usize {
         let n = b.len();
         let m = RESTART;
-        let mut basis: Vec<Vec<f64>> = Vec::with_capacity(m + 1);
-        let mut z = vec![0.0; n];
-        let mut w = vec![0.0; n];
+        let mut krylov = std::mem::take(&mut self.krylov);
+        krylov.ensure(m + 2, n);
+        let Krylov { basis, z, w, .. } = &mut krylov;
         let mut done = 0;
+        let mut hess = vec![[0.0; RESTART]; m + 1];
+        let (mut cs, mut sn) = ([0.0; RESTART], [0.0; RESTART]);
+        let mut g = [0.0; RESTART + 1];
         while done < max_iterations {
-            let mut r = vec![0.0; n];
-            self.residual(h, level, side, b, x, &mut r);
-            let beta = norm2(&r);
+            let (r, _) = basis.split_first_mut().expect("basis");
+            self.residual(h, level, side, b, x, r);
+            let beta = norm2(r);
             if beta <= target || beta == 0.0 {
                 break;
             }
             r.iter_mut().for_each(|v| *v /= beta);
-            basis.clear();
-            basis.push(r);
-            let mut hess = vec![vec![0.0; m]; m + 1];
-            let (mut cs, mut sn) = (vec![0.0; m], vec![0.0; m]);
-            let mut g = vec![0.0; m + 1];
+            hess.iter_mut().for_each(|row| *row = [0.0; RESTART]);
+            g.fill(0.0);
             g[0] = beta;
             let mut k = 0;
             while k < m && done < max_iterations {
-                self.precondition(h, level, side, &basis[k], &mut z);
-                self.apply(h, level, side, &z, &mut w);
-                for (j, v) in basis.iter().enumerate() {
-                    let hj = dot(&w, v);
+                self.precondition(h, level, side, &basis[k], z);
+                self.apply(h, level, side, z, w);
+                for (j, v) in basis[..=k].iter().enumerate() {
+                    let hj = dot(w, v);
                     hess[j][k] = hj;
                     w.iter_mut().zip(v).for_each(|(wi, vi)| *wi -= hj * vi);
                 }
-                let hk = norm2(&w);
+                let hk = norm2(w);
                 hess[k + 1][k] = hk;
                 for j in 0..k {
                     let t = cs[j] * hess[j][k] + sn[j] * hess[j + 1][k];
@@ -581,25 +587,48 @@ impl Numeric {
                 if estimate <= target || hk == 0.0 {
                     break;
                 }
-                basis.push(w.iter().map(|v| v / hk).collect());
+                basis[k].iter_mut().zip(w.iter()).for_each(|(v, wi)| *v = wi / hk);
             }
             // y = H^{-1} g, x += K (V y).
-            let mut y = g[..k].to_vec();
+            let mut y = g;
             for i in (0..k).rev() {
                 let s: f64 = (i + 1..k).map(|j| hess[i][j] * y[j]).sum();
                 y[i] = if hess[i][i] == 0.0 { 0.0 } else { (y[i] - s) / hess[i][i] };
             }
-            let mut u = vec![0.0; n];
-            for (v, &yi) in basis.iter().zip(&y) {
-                u.iter_mut().zip(v).for_each(|(ui, vi)| *ui += yi * vi);
+            let (vectors, u) = basis.split_at_mut(m + 1);
+            let u = &mut u[0];
+            u.fill(0.0);
+            for (v, &yj) in vectors[..k].iter().zip(&y) {
+                u.iter_mut().zip(v).for_each(|(ui, vi)| *ui += yj * vi);
             }
-            self.precondition(h, level, side, &u, &mut z);
-            x.iter_mut().zip(&z).for_each(|(xi, zi)| *xi += zi);
+            self.precondition(h, level, side, u, z);
+            x.iter_mut().zip(z.iter()).for_each(|(xi, zi)| *xi += zi);
             if g[k].abs() <= target {
                 break;
             }
         }
+        self.krylov = krylov;
         done
+    }
+}
+
+/// The work space of [`Numeric::gmres`]: `RESTART + 1` basis vectors and one for the
+/// update (all in `basis`), and the preconditioned and multiplied vectors.
+#[derive(Debug, Clone, Default)]
+struct Krylov {
+    basis: Vec<Vec<f64>>,
+    z: Vec<f64>,
+    w: Vec<f64>,
+}
+
+impl Krylov {
+    /// Makes room for `vectors` basis vectors (plus `z` and `w`) of length `n`.
+    fn ensure(&mut self, vectors: usize, n: usize) {
+        if self.z.len() != n || self.basis.len() != vectors {
+            self.basis = vec![vec![0.0; n]; vectors];
+            self.z = vec![0.0; n];
+            self.w = vec![0.0; n];
+        }
     }
 }
 

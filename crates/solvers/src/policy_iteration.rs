@@ -1,25 +1,34 @@
-//! Policy iteration with exact evaluation by sparse LU.
+//! Policy iteration with exact evaluation: sparse LU, or a certified multigrid solve on
+//! large MDPs.
 
-use mdp_core::{Evaluator, Policy, Reward, TabularMdp, policy_reward};
+use mdp_core::{Evaluator, IterativeEvaluator, Policy, Reward, TabularMdp, policy_reward};
 
 use crate::backup::{RewardTerms, WARM_START, backup_state, check_inputs, q_value, with_terms};
-use crate::value_iteration::zero_plan;
+use crate::value_iteration::{ACCELERATION_MIN_STATES, zero_plan};
 use crate::{Plan, Planner, Result, SolverError};
 
 /// Relative threshold below which an improvement is a tie: an action replaces the
 /// current one only if its `Q` is larger by more than `SWITCH_THRESHOLD * max|R| / (1 - gamma)`.
 ///
-/// The exact evaluation is accurate to about `1e-16 * cond(I - gamma P_pi)`, with
+/// The LU evaluation is accurate to about `1e-16 * cond(I - gamma P_pi)`, with
 /// `cond <= (1 + gamma) / (1 - gamma)` in the sup norm, far below this threshold for any
-/// `gamma` up to `0.9999`.
+/// `gamma` up to `0.9999`; the iterative one (large MDPs) is certified to a tenth of it.
 pub const SWITCH_THRESHOLD: f64 = 1e-12;
 
-/// Howard's policy iteration: exact evaluation of the current deterministic policy by
-/// one sparse LU of `I - gamma P_pi` ([`mdp_core::Evaluator`], symbolic factorisation
-/// shared by all policies), then greedy improvement, until no state improves.
+/// Howard's policy iteration: exact evaluation of the current deterministic policy,
+/// then greedy improvement, until no state improves.
 ///
-/// Use it when exact values are needed: the returned values are `V^pi` to rounding, and
-/// `pi` is optimal up to [`SWITCH_THRESHOLD`] (see the crate documentation).
+/// On MDPs of fewer than [`ACCELERATION_MIN_STATES`] states each evaluation is one
+/// sparse LU of `I - gamma P_pi` ([`mdp_core::Evaluator`], symbolic factorisation
+/// shared by all policies). On larger ones it is [`mdp_core::IterativeEvaluator`]'s
+/// multigrid solve, warm-started from the previous policy's values and certified to
+/// `||v - V^pi||_inf <= 1e-13 max|R| / (1 - gamma)`; its work and memory grow about
+/// linearly with the MDP, where the LU's grow faster (5 s and 3 GB per factorisation
+/// were reported at a million states).
+///
+/// Use it when exact values are needed: the returned values are `V^pi` to rounding (or
+/// to that certificate), and `pi` is optimal up to [`SWITCH_THRESHOLD`] (see the crate
+/// documentation); [`Plan::suboptimality`] is computed from the returned values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolicyIteration {
     /// Limit on the number of policy evaluations; at least 1.
@@ -51,7 +60,7 @@ impl PolicyIteration {
     ) -> Result<Plan> {
         let (n, n_actions, gamma) = (mdp.n_states(), mdp.n_actions(), mdp.gamma());
         let threshold = SWITCH_THRESHOLD * scale / (1.0 - gamma);
-        let evaluator = Evaluator::new(mdp)?;
+        let mut evaluator = PolicyEvaluator::new(mdp)?;
         let zeros;
         let start = match warm {
             Some(values) => values,
@@ -64,7 +73,7 @@ impl PolicyIteration {
         let mut bound = f64::INFINITY;
         for iterations in 1..=self.max_iterations {
             let policy = Policy::deterministic(actions.clone(), n_actions)?;
-            let values = evaluator.factorize(&policy)?.values_for(&policy_reward(reward, &policy));
+            let values = evaluator.values(&policy, &policy_reward(reward, &policy))?;
             let mut residual: f64 = 0.0;
             let mut improved = false;
             for (s, action) in actions.iter_mut().enumerate() {
@@ -86,6 +95,42 @@ impl PolicyIteration {
             iterations: self.max_iterations,
             bound,
             tolerance: threshold / (1.0 - gamma),
+        })
+    }
+}
+
+/// Relative accuracy of the iterative evaluations of large MDPs: a tenth of
+/// [`SWITCH_THRESHOLD`], so that no action switches on an evaluation error.
+const EVALUATION_TOLERANCE: f64 = 0.1 * SWITCH_THRESHOLD;
+
+/// How [`PolicyIteration`] evaluates a policy: one sparse LU on MDPs of fewer than
+/// [`ACCELERATION_MIN_STATES`] states; on larger ones the multigrid
+/// [`IterativeEvaluator`] (linear work and memory), warm-started from the previous
+/// policy's values and certified to `||v - v^pi||_inf <= EVALUATION_TOLERANCE
+/// ||r_pi||_inf / (1 - gamma)`.
+enum PolicyEvaluator<'m> {
+    Exact(Evaluator<'m>),
+    Iterative { evaluator: Box<IterativeEvaluator<'m>>, last: Option<Vec<f64>> },
+}
+
+impl<'m> PolicyEvaluator<'m> {
+    fn new(mdp: &'m TabularMdp) -> Result<Self> {
+        Ok(if mdp.n_states() >= ACCELERATION_MIN_STATES {
+            PolicyEvaluator::Iterative { evaluator: Box::new(IterativeEvaluator::new(mdp)), last: None }
+        } else {
+            PolicyEvaluator::Exact(Evaluator::new(mdp)?)
+        })
+    }
+
+    fn values(&mut self, policy: &Policy, reward_pi: &[f64]) -> Result<Vec<f64>> {
+        Ok(match self {
+            PolicyEvaluator::Exact(evaluator) => evaluator.factorize(policy)?.values_for(reward_pi),
+            PolicyEvaluator::Iterative { evaluator, last } => {
+                evaluator.set_policy(policy)?;
+                let values = evaluator.values_for(reward_pi, EVALUATION_TOLERANCE, last.as_deref())?.solution;
+                *last = Some(values.clone());
+                values
+            }
         })
     }
 }

@@ -1,9 +1,41 @@
-//! Value iteration with multigrid Newton steps (MDPs of at least
-//! `ACCELERATION_MIN_STATES` states) against policy iteration, the exact oracle.
+//! The planners of large MDPs (at least `ACCELERATION_MIN_STATES` states), where both
+//! use the multigrid: policy iteration against the sparse LU and Bellman's optimality
+//! equation, value iteration against policy iteration.
 
 use envs_gridworld::{Gridworld, GridworldConfig};
 use mdp_core::{Evaluator, policy_reward};
-use solvers::{ACCELERATION_MIN_STATES, Planner, PolicyIteration, ValueIteration};
+use solvers::{ACCELERATION_MIN_STATES, Planner, PolicyIteration, ValueIteration, q_values};
+
+#[test]
+fn iterative_policy_iteration_matches_the_lu() {
+    // Policy iteration evaluates iteratively here; the oracle is the sparse LU's values
+    // of the returned policy, and their Bellman optimality residual.
+    let config = GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() };
+    let world = Gridworld::new(&config, 5).unwrap();
+    let other = Gridworld::new(&config, 6).unwrap();
+    let mdp = world.mdp();
+    assert!(mdp.n_states() >= ACCELERATION_MIN_STATES);
+    let mixed: Vec<f64> = world.true_weights().iter().zip(other.true_weights()).map(|(a, b)| a - b).collect();
+    let evaluator = Evaluator::new(mdp).unwrap();
+    for w in [world.true_weights().to_vec(), mixed] {
+        let reward = world.features().reward(&w).unwrap();
+        let scale = reward.max_abs() / (1.0 - mdp.gamma());
+        let plan = PolicyIteration::default().plan(mdp, &reward, None).unwrap();
+        let v_lu = evaluator.factorize(&plan.policy).unwrap().values_for(&policy_reward(&reward, &plan.policy));
+        let gap = plan.values.iter().zip(&v_lu).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(gap <= 1e-12 * scale, "values off the LU's by {gap}");
+        let q = q_values(mdp, &reward, &v_lu).unwrap();
+        let residual = q
+            .chunks_exact(mdp.n_actions())
+            .zip(&v_lu)
+            .fold(0.0f64, |m, (row, v)| m.max((row.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)) - v).abs()));
+        assert!(residual <= 1e-11 * scale, "Bellman residual {residual}");
+        // The Bellman residual of the returned values is at most the switch threshold
+        // (1e-12 max|R| / (1 - gamma)) plus (1 + gamma) times their certified error
+        // (1e-13 max|R| / (1 - gamma)); the bound is the residual over 1 - gamma.
+        assert!(plan.suboptimality <= 1.2e-12 * scale / (1.0 - mdp.gamma()), "bound {}", plan.suboptimality);
+    }
+}
 
 #[test]
 fn accelerated_value_iteration_is_certified() {
