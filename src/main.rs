@@ -415,7 +415,10 @@ fn learn_paper(
             );
         }
     };
-    let planner = solvers::ValueIteration::default();
+    let planner = solvers::ValueIteration {
+        tolerance: std::env::var("VITOL").ok().and_then(|v| v.parse().ok()).unwrap_or(1e-6),
+        ..Default::default()
+    };
     let outcome = irl::apprenticeship_observed(mdp, features, mu_expert, &planner, &config, &mut on_iteration)
         .map_err(internal)?;
     let mixture = outcome.mixture().map_err(internal)?;

@@ -1,15 +1,32 @@
 //! The expert's feature expectations `mu_E`: exactly from a policy (Eq. 4) or
 //! estimated from demonstrations (Eq. 5).
 
-use mdp_core::{Features, Policy, TabularMdp, Trajectory, empirical_feature_expectations, feature_expectations};
+use mdp_core::{
+    Features, IterativeEvaluator, Policy, TabularMdp, Trajectory, empirical_feature_expectations, feature_expectations,
+    features_from_visitation,
+};
 
 use crate::error::{IrlError, Result};
-use crate::learn::check_features;
+use crate::learn::{ITERATIVE_MU_MIN_STATES, check_features};
+
+/// The certified accuracy of [`mu_expert_exact`] on large MDPs: the visitation within
+/// `EXPERT_TOLERANCE / (1 - gamma)` of the exact one in the 1-norm.
+pub const EXPERT_TOLERANCE: f64 = 1e-12;
 
 /// `mu_E = mu(pi_E)` exactly (Eq. 4), for an expert given as a policy.
+///
+/// On MDPs of fewer than 4096 states by one sparse LU; on larger ones by the multigrid
+/// [`IterativeEvaluator`] (linear work and memory), every entry certified within
+/// [`EXPERT_TOLERANCE`]` * max phi / (1 - gamma)` of the exact value.
 pub fn mu_expert_exact(mdp: &TabularMdp, features: &Features, expert: &Policy) -> Result<Vec<f64>> {
     check_features(mdp, features)?;
-    Ok(feature_expectations(mdp, features, expert)?)
+    if mdp.n_states() < ITERATIVE_MU_MIN_STATES {
+        return Ok(feature_expectations(mdp, features, expert)?);
+    }
+    let mut evaluator = IterativeEvaluator::new(mdp);
+    evaluator.set_policy(expert)?;
+    let d = evaluator.visitation(EXPERT_TOLERANCE, None)?;
+    Ok(features_from_visitation(features, expert, &d.solution))
 }
 
 /// The estimate `mu_hat_E = (1/m) sum_i sum_t gamma^t phi(s_t^(i))` of Eq. 5 from `m`
@@ -38,6 +55,24 @@ mod tests {
 
     fn traj(states: Vec<usize>) -> Trajectory {
         Trajectory { states, actions: None }
+    }
+
+    #[test]
+    fn large_experts_are_evaluated_within_their_certificate() {
+        // 4096 states: the multigrid path, against the sparse LU.
+        use envs_gridworld::{Gridworld, GridworldConfig};
+        let config = GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() };
+        let world = Gridworld::new(&config, 2).unwrap();
+        let (mdp, phi) = (world.mdp(), world.features());
+        assert!(mdp.n_states() >= ITERATIVE_MU_MIN_STATES);
+        let reward = phi.reward(world.true_weights()).unwrap();
+        let expert = solvers::optimal_plan(mdp, &reward).unwrap().policy;
+        let mu = mu_expert_exact(mdp, phi, &expert).unwrap();
+        let exact = feature_expectations(mdp, phi, &expert).unwrap();
+        let bound = EXPERT_TOLERANCE / (1.0 - mdp.gamma());
+        for (k, (a, b)) in mu.iter().zip(&exact).enumerate() {
+            assert!((a - b).abs() <= bound + 1e-13, "feature {k}: {a} against the LU's {b}");
+        }
     }
 
     #[test]

@@ -240,7 +240,8 @@ pub(crate) fn check_features(mdp: &TabularMdp, features: &Features) -> Result<()
 /// 4. Otherwise the planner is called with the reward `(w / ||w||_2) . phi` and no
 ///    warm start, and `mu` of its policy is computed (Eq. 4): exactly by sparse LU on
 ///    MDPs of fewer than 4096 states, else by the multigrid
-///    [`mdp_core::IterativeEvaluator`] certified to `||d - d*||_1 <= 1e-10 / (1 - gamma)`.
+///    [`mdp_core::IterativeEvaluator`] certified to `||d - d*||_1 <= 1e-10 / (1 - gamma)`
+///    (warm-started from the previous policy's visitation, which only saves iterations).
 ///    The planner is bound to the MDP once ([`solvers::Planner::prepare`]), and a policy
 ///    met before gets the `mu` computed for it then.
 ///
@@ -348,16 +349,17 @@ pub(crate) const MU_TOLERANCE: f64 = 1e-10;
 
 /// How step 5 computes `mu(pi)`: a sparse LU per policy (exact), or for large MDPs the
 /// multigrid-preconditioned iterative solve, whose work grows about linearly with the
-/// MDP and whose accuracy is certified by its residual (see [`IterativeEvaluator`]).
+/// MDP and whose accuracy is certified by its residual (see [`IterativeEvaluator`]),
+/// started from the last visitation it computed.
 enum MuSolver<'m> {
     Exact(Evaluator<'m>),
-    Iterative(Box<IterativeEvaluator<'m>>),
+    Iterative(Box<IterativeEvaluator<'m>>, Option<Vec<f64>>),
 }
 
 impl<'m> MuSolver<'m> {
     fn new(mdp: &'m TabularMdp) -> Result<Self> {
         Ok(if mdp.n_states() >= ITERATIVE_MU_MIN_STATES {
-            MuSolver::Iterative(Box::new(IterativeEvaluator::new(mdp)))
+            MuSolver::Iterative(Box::new(IterativeEvaluator::new(mdp)), None)
         } else {
             MuSolver::Exact(Evaluator::new(mdp)?)
         })
@@ -366,9 +368,11 @@ impl<'m> MuSolver<'m> {
     fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
         let d = match self {
             MuSolver::Exact(evaluator) => evaluator.factorize(policy)?.visitation(),
-            MuSolver::Iterative(evaluator) => {
+            MuSolver::Iterative(evaluator, last) => {
                 evaluator.set_policy(policy)?;
-                evaluator.visitation(MU_TOLERANCE, None)?.solution
+                let d = evaluator.visitation(MU_TOLERANCE, last.as_deref())?.solution;
+                *last = Some(d.clone());
+                d
             }
         };
         Ok(features_from_visitation(features, policy, &d))

@@ -100,7 +100,7 @@ mod test_support;
 
 pub use baselines::{mimic, parameterized_majority, parameterized_stochastic};
 pub use error::{IrlError, Result};
-pub use expert::{mu_expert_empirical, mu_expert_exact};
+pub use expert::{EXPERT_TOLERANCE, mu_expert_empirical, mu_expert_exact};
 pub use geometry::{CERTIFICATE_TOLERANCE, ClosestPoint, caratheodory, closest_point};
 pub use learn::{
     Config, Iteration, LearnedMixture, Method, Outcome, Termination, apprenticeship, apprenticeship_observed,

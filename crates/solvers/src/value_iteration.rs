@@ -93,7 +93,7 @@ impl ValueIteration {
                     // the slow components (whole regions whose values are too low) at once.
                     next.iter_mut().zip(&values).for_each(|(r, v)| *r -= v);
                     evaluator.set_policy(&Policy::deterministic(actions.clone(), mdp.n_actions())?)?;
-                    let step = evaluator.values_for(&next, CORRECTION_TOLERANCE, None)?;
+                    let step = evaluator.values_for(&next, knob("CTOL", CORRECTION_TOLERANCE), None)?;
                     values.iter_mut().zip(&step.solution).for_each(|(v, e)| *v += e);
                     check = false;
                     since_check = 0;
@@ -117,7 +117,8 @@ impl ValueIteration {
             since_check += 1;
             // The sweep's own change is not a certificate (it is not `T V - V` for one
             // `V`) but predicts it: check when it would pass.
-            check = weight * (hi - lo) <= target || (accelerator.is_some() && since_check >= CORRECTION_EVERY);
+            check = weight * (hi - lo) <= target
+                || (accelerator.is_some() && since_check >= knob("CEVERY", CORRECTION_EVERY as f64) as usize);
         }
     }
 }
@@ -417,4 +418,7 @@ mod tests {
             .unwrap();
         assert_eq!(again.iterations, 1);
     }
+}
+fn knob(n: &str, d: f64) -> f64 {
+    std::env::var(n).ok().and_then(|v| v.parse().ok()).unwrap_or(d)
 }
