@@ -75,6 +75,11 @@ struct LearnArgs {
     /// Seed of the random initial policy pi^(0).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Accuracy of the planner (value iteration) of projection, max-margin and MWAL,
+    /// relative to max|R| / (1 - gamma): each planned policy is certified within
+    /// planner_tolerance * max|R| / (1 - gamma) of optimal for its reward.
+    #[arg(long, default_value_t = solvers::ValueIteration::default().tolerance, allow_negative_numbers = true)]
+    planner_tolerance: f64,
     /// Print exactly one JSON object with the whole run on stdout.
     #[arg(long)]
     json: bool,
@@ -319,6 +324,12 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     if !(args.epsilon.is_finite() && args.epsilon >= 0.0) {
         return Err(input(format!("--epsilon {} is invalid: expected a finite non-negative number", args.epsilon)));
     }
+    if !(args.planner_tolerance.is_finite() && args.planner_tolerance > 0.0) {
+        return Err(input(format!(
+            "--planner-tolerance {} is invalid: expected a finite positive number",
+            args.planner_tolerance
+        )));
+    }
     let started = std::time::Instant::now();
     let file = format::read_mdp(&args.mdp)?;
     let (mdp, features) = (&file.mdp, &file.features);
@@ -415,10 +426,7 @@ fn learn_paper(
             );
         }
     };
-    let planner = solvers::ValueIteration {
-        tolerance: std::env::var("VITOL").ok().and_then(|v| v.parse().ok()).unwrap_or(1e-6),
-        ..Default::default()
-    };
+    let planner = planner(args);
     let outcome = irl::apprenticeship_observed(mdp, features, mu_expert, &planner, &config, &mut on_iteration)
         .map_err(internal)?;
     let mixture = outcome.mixture().map_err(internal)?;
@@ -432,6 +440,11 @@ fn learn_paper(
         point: mixture.point,
         distance: mixture.distance,
     })
+}
+
+/// The inner planner of projection, max-margin and MWAL.
+fn planner(args: &LearnArgs) -> solvers::ValueIteration {
+    solvers::ValueIteration { tolerance: args.planner_tolerance, ..Default::default() }
 }
 
 /// The methods beyond the paper: LPAL, MWAL (`--max-iterations` is its `T`, `--epsilon`
@@ -449,7 +462,7 @@ fn learn_beyond(
                 return Err(input("--epsilon must be positive for mwal"));
             }
             let config = irl::MwalConfig { epsilon: args.epsilon, iterations: Some(args.max_iterations.max(1)) };
-            irl::mwal(mdp, features, mu_expert, &solvers::ValueIteration::default(), &config)
+            irl::mwal(mdp, features, mu_expert, &planner(args), &config)
         }
         _ => {
             let config = irl::MaxEntConfig {

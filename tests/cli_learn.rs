@@ -98,6 +98,10 @@ fn both_methods_on_random_mdps_with_an_exact_expert() {
             assert!(distance(&floats(&run.out["expert_feature_expectations"]), &mu_star) < 1e-9 * 10.0);
         }
     }
+    // A looser planner is still checked field by field, and reaches the same epsilon.
+    let file = random_mdp(7, 25, 3, 3, 0.9);
+    let args = ["--exact-expert", "--epsilon", "0.01", "--max-iterations", "60", "--planner-tolerance", "1e-4"];
+    check_output(&learn(&file, &args), "projection", 0.01);
 }
 
 #[test]
@@ -216,6 +220,12 @@ fn bad_demonstrations_and_flags() {
     check_input_error(&["learn", "--mdp", &mdp], &["--demos", "--exact-expert"]);
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--demos", &empty], &["cannot be used with"]);
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "-1"], &["--epsilon -1"]);
+    for bad in ["0", "-0.001", "nan", "inf"] {
+        check_input_error(
+            &["learn", "--mdp", &mdp, "--exact-expert", "--planner-tolerance", bad],
+            &["--planner-tolerance"],
+        );
+    }
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--method", "svm"], &["invalid value 'svm'"]);
     let mut no_weights = file.clone();
     no_weights.as_object_mut().unwrap().remove("reward_weights");

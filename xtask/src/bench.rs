@@ -11,10 +11,12 @@
 //!    projection iterations (Sec. 3.1), each one value iteration from zero values,
 //!    stopped by pymdptoolbox's rule (span of the change below `0.01 (1 - gamma) /
 //!    gamma`), and exact feature expectations by `scipy.sparse.linalg.splu`.
-//! 4. Both run as whole processes (file loading included) on the same file: ours three
-//!    times (the median is reported), the reference once. Printed: each time, the
-//!    ratio, and both final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30
-//!    iterations (ours: the last `iterations[].t` of `apprentice learn --json`).
+//! 4. Both run as whole processes (file loading included) on the same file, ours in
+//!    two variants (the command as it is, and with `--planner-tolerance 1e-4`,
+//!    the reference's planner guarantee), three times each (the median is reported),
+//!    the reference once, in the middle of ours. Printed: each time, the ratios, and
+//!    the final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30 iterations (ours:
+//!    the last `iterations[].t` of `apprentice learn --json`).
 
 use std::path::Path;
 use std::process::Command;
@@ -163,43 +165,64 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         value["discount"].as_f64().ok_or("grid.json has no discount")?
     };
     let iterations = ITERATIONS.to_string();
-    let mut ours = Vec::new();
-    let mut ours_t = f64::NAN;
-    for _ in 0..3 {
+    // Ours twice: the command as it is (planner certified to 1e-6 of
+    // max|R| / (1 - gamma)), and with the reference's planner guarantee
+    // (`--planner-tolerance 1e-4`: each policy within 0.01 max|R| of optimal, as
+    // pymdptoolbox's rule with epsilon = 0.01 makes the reference's for max|R| <= 1).
+    let variants: [(&str, &[&str]); 2] =
+        [("apprentice learn", &[]), ("apprentice learn --planner-tolerance 1e-4", &["--planner-tolerance", "1e-4"])];
+    let mut ours: Vec<(Vec<f64>, f64)> = vec![(Vec::new(), f64::NAN); variants.len()];
+    let run_ours = |extra: &[&str]| -> Result<(f64, f64), String> {
         let started = Instant::now();
         let out = run(
             Command::new(&apprentice)
                 .args(["learn", "--mdp"])
                 .arg(&grid)
                 .args(["--exact-expert", "--method", "projection", "--epsilon", "0", "--json"])
-                .args(["--max-iterations", &iterations]),
+                .args(["--max-iterations", &iterations])
+                .args(extra),
             "apprentice learn",
         )?;
-        ours.push(started.elapsed().as_secs_f64());
+        let seconds = started.elapsed().as_secs_f64();
         let value: serde_json::Value = serde_json::from_str(&out).map_err(|e| format!("apprentice learn: {e}"))?;
         let t = value["iterations"].as_array().and_then(|it| it.last()).and_then(|it| it["t"].as_f64());
-        ours_t = (1.0 - gamma) * t.ok_or("apprentice learn: no iterations[].t")?;
+        Ok((seconds, (1.0 - gamma) * t.ok_or("apprentice learn: no iterations[].t")?))
+    };
+    // Interleaved (ours, ours, reference, ours, ours), so that a change in the load of the
+    // shared machine falls on both sides.
+    let mut reference_runs = Vec::new();
+    for round in 0..3 {
+        for (i, (_, extra)) in variants.iter().enumerate() {
+            let (seconds, t) = run_ours(extra)?;
+            ours[i].0.push(seconds);
+            ours[i].1 = t;
+        }
+        if round == 1 {
+            let started = Instant::now();
+            let out = run(Command::new(&venv_python).arg(&script).arg(&grid).arg(&iterations), "reference.py")?;
+            reference_runs.push((started.elapsed().as_secs_f64(), out));
+        }
     }
-    let started = Instant::now();
-    let out = run(Command::new(&venv_python).arg(&script).arg(&grid).arg(&iterations), "reference.py")?;
-    let reference_seconds = started.elapsed().as_secs_f64();
+    let (reference_seconds, out) = reference_runs.pop().ok_or("reference.py did not run")?;
     let reference: serde_json::Value =
         serde_json::from_str(out.trim()).map_err(|e| format!("reference.py printed {out:?}: {e}"))?;
     let reference_t = reference["t_scaled"].as_f64().ok_or("reference.py: no t_scaled")?;
-    let ours_seconds = median(ours.clone());
 
     println!("128 x 128 gridworld (seed 1), exact expert, projection, {ITERATIONS} iterations, whole processes:");
-    println!("| run | seconds | (1 - gamma) t after {ITERATIONS} iterations |");
-    println!("|---|---:|---:|");
+    println!("| run | seconds | (1 - gamma) t after {ITERATIONS} iterations | ratio (reference / run) |");
+    println!("|---|---:|---:|---:|");
+    for ((name, _), (times, t)) in variants.iter().zip(&ours) {
+        let seconds = median(times.clone());
+        println!(
+            "| {name} (median of 3: {}) | {seconds:.3} | {t:.4e} | {:.1}x |",
+            times.iter().map(|t| format!("{t:.3}")).collect::<Vec<_>>().join(", "),
+            reference_seconds / seconds
+        );
+    }
     println!(
-        "| apprentice learn (median of 3: {}) | {ours_seconds:.3} | {ours_t:.4e} |",
-        ours.iter().map(|t| format!("{t:.3}")).collect::<Vec<_>>().join(", ")
-    );
-    println!(
-        "| numpy/scipy reference (pymdptoolbox rule{}, {} sweeps) | {reference_seconds:.3} | {reference_t:.4e} |",
+        "| numpy/scipy reference (pymdptoolbox rule{}, {} sweeps) | {reference_seconds:.3} | {reference_t:.4e} | 1.0x |",
         if reference["pymdptoolbox"].as_bool() == Some(true) { ", its getSpan" } else { ", no pymdptoolbox" },
         reference["sweeps"]
     );
-    println!("ratio (reference / ours): {:.1}x", reference_seconds / ours_seconds);
     Ok(())
 }

@@ -347,6 +347,8 @@ struct Work {
     x: Vec<f64>,
     b: Vec<f64>,
     r: Vec<f64>,
+    /// The second block's copy of `x` in a split sweep (empty below [`SPLIT_MIN`] nodes).
+    shadow: Vec<f64>,
 }
 
 impl Numeric {
@@ -360,7 +362,7 @@ impl Numeric {
             work: h
                 .levels
                 .iter()
-                .map(|l| Work { x: vec![0.0; l.n()], b: vec![0.0; l.n()], r: vec![0.0; l.n()] })
+                .map(|l| Work { x: vec![0.0; l.n()], b: vec![0.0; l.n()], r: vec![0.0; l.n()], shadow: Vec::new() })
                 .collect(),
             krylov: Krylov::default(),
         }
@@ -418,19 +420,19 @@ impl Numeric {
     /// `out = b - M x` at level `l`.
     fn residual(&self, h: &Hierarchy, l: usize, side: Side, b: &[f64], x: &[f64], out: &mut [f64]) {
         let (p, v) = self.matrix(h, l, side);
-        for (i, o) in out.iter_mut().enumerate().take(p.n()) {
+        fill_rows(out, |i| {
             let (lo, hi) = (p.ptr[i], p.ptr[i + 1]);
-            *o = b[i] - row_dot(&p.idx[lo..hi], &v[lo..hi], x);
-        }
+            b[i] - row_dot(&p.idx[lo..hi], &v[lo..hi], x)
+        });
     }
 
     /// `out = M x` at level `l`.
     fn apply(&self, h: &Hierarchy, l: usize, side: Side, x: &[f64], out: &mut [f64]) {
         let (p, v) = self.matrix(h, l, side);
-        for (i, o) in out.iter_mut().enumerate().take(p.n()) {
+        fill_rows(out, |i| {
             let (lo, hi) = (p.ptr[i], p.ptr[i + 1]);
-            *o = row_dot(&p.idx[lo..hi], &v[lo..hi], x);
-        }
+            row_dot(&p.idx[lo..hi], &v[lo..hi], x)
+        });
     }
 
     fn matrix<'a>(&'a self, h: &'a Hierarchy, l: usize, side: Side) -> (&'a Pattern, &'a [f64]) {
@@ -441,30 +443,39 @@ impl Numeric {
     }
 
     /// One Gauss-Seidel sweep on `M x = b` at level `l`.
-    fn smooth(&self, h: &Hierarchy, l: usize, side: Side, b: &[f64], x: &mut [f64], forward: bool) {
+    ///
+    /// Levels of at least [`SPLIT_MIN`] nodes are swept as two blocks of rows on two
+    /// rayon tasks, each in place on its own copy of `x` (the second in `shadow`): a block
+    /// reads the other's entries as they were before the sweep (block Jacobi between the
+    /// two halves, Gauss-Seidel within each), so the numbers do not depend on how the
+    /// tasks are scheduled nor on the number of threads.
+    #[allow(clippy::too_many_arguments)]
+    fn smooth(
+        &self,
+        h: &Hierarchy,
+        l: usize,
+        side: Side,
+        b: &[f64],
+        x: &mut [f64],
+        forward: bool,
+        shadow: &mut Vec<f64>,
+    ) {
         let (p, v) = self.matrix(h, l, side);
         let inv = &self.inv_diag[l];
         let n = p.n();
-        // Two interleaved halves: two chains of updates that rarely depend on each other,
-        // so that the processor overlaps them (see the sweeps of value iteration).
-        let half = n / 2;
-        if forward {
-            for i in 0..half {
-                relax(p, v, inv, b, x, i);
-                relax(p, v, inv, b, x, i + half);
-            }
-            for i in 2 * half..n {
-                relax(p, v, inv, b, x, i);
-            }
-        } else {
-            for i in (2 * half..n).rev() {
-                relax(p, v, inv, b, x, i);
-            }
-            for i in (0..half).rev() {
-                relax(p, v, inv, b, x, i + half);
-                relax(p, v, inv, b, x, i);
-            }
+        if n < SPLIT_MIN {
+            sweep_rows(p, v, inv, b, x, 0, n, forward);
+            return;
         }
+        let mid = n / 2;
+        shadow.resize(n, 0.0);
+        shadow.copy_from_slice(x);
+        let other = &mut shadow[..];
+        rayon::join(
+            || sweep_rows(p, v, inv, b, x, 0, mid, forward),
+            || sweep_rows(p, v, inv, b, other, mid, n, forward),
+        );
+        x[mid..].copy_from_slice(&shadow[mid..]);
     }
 
     /// `x = K b`, one V-cycle from zero, at level 0. Uses the work space of levels >= 1.
@@ -485,14 +496,14 @@ impl Numeric {
                 }
                 None => {
                     for sweep in 0..8 {
-                        self.smooth(h, l, side, b, x, sweep % 2 == 0);
+                        self.smooth(h, l, side, b, x, sweep % 2 == 0, &mut work[0].shadow);
                     }
                 }
             }
             return;
         }
         for sweep in 0..SWEEPS {
-            self.smooth(h, l, side, b, x, sweep % 2 == 0);
+            self.smooth(h, l, side, b, x, sweep % 2 == 0, &mut work[0].shadow);
         }
         let (here, below) = work.split_at_mut(1);
         let r = &mut here[0].r;
@@ -505,13 +516,12 @@ impl Numeric {
         let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
         cx.iter_mut().for_each(|v| *v = 0.0);
         self.cycle(h, l + 1, side, &cb, &mut cx, below);
-        for (xi, &g) in x.iter_mut().zip(&h.levels[l].agg) {
-            *xi += OVER_CORRECTION * cx[g as usize];
-        }
+        let agg = &h.levels[l].agg;
+        update_rows(x, |i, xi| *xi += OVER_CORRECTION * cx[agg[i] as usize]);
         below[0].x = cx;
         below[0].b = cb;
         for sweep in 0..SWEEPS {
-            self.smooth(h, l, side, b, x, sweep % 2 == 1);
+            self.smooth(h, l, side, b, x, sweep % 2 == 1, &mut work[0].shadow);
         }
     }
 
@@ -554,7 +564,7 @@ impl Numeric {
             if beta <= target || beta == 0.0 {
                 break;
             }
-            r.iter_mut().for_each(|v| *v /= beta);
+            update_rows(r, |_, v| *v /= beta);
             hess.iter_mut().for_each(|row| *row = [0.0; RESTART]);
             g.fill(0.0);
             g[0] = beta;
@@ -565,7 +575,7 @@ impl Numeric {
                 for (j, v) in basis[..=k].iter().enumerate() {
                     let hj = dot(w, v);
                     hess[j][k] = hj;
-                    w.iter_mut().zip(v).for_each(|(wi, vi)| *wi -= hj * vi);
+                    update_rows(w, |i, wi| *wi -= hj * v[i]);
                 }
                 let hk = norm2(w);
                 hess[k + 1][k] = hk;
@@ -587,7 +597,8 @@ impl Numeric {
                 if estimate <= target || hk == 0.0 {
                     break;
                 }
-                basis[k].iter_mut().zip(w.iter()).for_each(|(v, wi)| *v = wi / hk);
+                let w = &*w;
+                update_rows(&mut basis[k], |i, v| *v = w[i] / hk);
             }
             // y = H^{-1} g, x += K (V y).
             let mut y = g;
@@ -597,12 +608,11 @@ impl Numeric {
             }
             let (vectors, u) = basis.split_at_mut(m + 1);
             let u = &mut u[0];
-            u.fill(0.0);
-            for (v, &yj) in vectors[..k].iter().zip(&y) {
-                u.iter_mut().zip(v).for_each(|(ui, vi)| *ui += yj * vi);
-            }
+            let vectors = &vectors[..k];
+            update_rows(u, |i, ui| *ui = vectors.iter().zip(&y).map(|(v, yj)| yj * v[i]).sum());
             self.precondition(h, level, side, u, z);
-            x.iter_mut().zip(z.iter()).for_each(|(xi, zi)| *xi += zi);
+            let z = &*z;
+            update_rows(x, |i, xi| *xi += z[i]);
             if g[k].abs() <= target {
                 break;
             }
@@ -632,6 +642,57 @@ impl Krylov {
     }
 }
 
+/// Vectors of at least this many entries are swept, multiplied and combined as two
+/// halves on two rayon tasks (below it the tasks cost more than they save). The halves
+/// depend only on the length, so the numbers do not depend on the number of threads.
+pub(crate) const SPLIT_MIN: usize = 1 << 18;
+
+/// `out[i] = f(i)` for every `i`, on two halves when `out` is long.
+fn fill_rows(out: &mut [f64], f: impl Fn(usize) -> f64 + Sync) {
+    update_rows(out, |i, o| *o = f(i));
+}
+
+/// `f(i, &mut x[i])` for every `i`, on two halves when `x` is long.
+fn update_rows(x: &mut [f64], f: impl Fn(usize, &mut f64) + Sync) {
+    let n = x.len();
+    if n < SPLIT_MIN {
+        x.iter_mut().enumerate().for_each(|(i, xi)| f(i, xi));
+        return;
+    }
+    let (a, b) = x.split_at_mut(n / 2);
+    let f = &f;
+    rayon::join(
+        || a.iter_mut().enumerate().for_each(|(i, xi)| f(i, xi)),
+        || b.iter_mut().enumerate().for_each(|(i, xi)| f(i + n / 2, xi)),
+    );
+}
+
+/// One Gauss-Seidel sweep over rows `start..end` (two interleaved halves: two chains of
+/// updates that rarely depend on each other, so that the processor overlaps them; see
+/// the sweeps of value iteration), forward or in the exact reverse order.
+#[allow(clippy::too_many_arguments)]
+fn sweep_rows(p: &Pattern, v: &[f64], inv: &[f64], b: &[f64], x: &mut [f64], start: usize, end: usize, forward: bool) {
+    let half = (end - start) / 2;
+    let tail = start + 2 * half;
+    if forward {
+        for i in start..start + half {
+            relax(p, v, inv, b, x, i);
+            relax(p, v, inv, b, x, i + half);
+        }
+        for i in tail..end {
+            relax(p, v, inv, b, x, i);
+        }
+    } else {
+        for i in (tail..end).rev() {
+            relax(p, v, inv, b, x, i);
+        }
+        for i in (start..start + half).rev() {
+            relax(p, v, inv, b, x, i + half);
+            relax(p, v, inv, b, x, i);
+        }
+    }
+}
+
 /// One Gauss-Seidel update of row `i`.
 #[inline(always)]
 fn relax(p: &Pattern, v: &[f64], inv: &[f64], b: &[f64], x: &mut [f64], i: usize) {
@@ -656,8 +717,14 @@ fn row_dot(idx: &[u32], val: &[f64], x: &[f64]) -> f64 {
     a0 + a1
 }
 
+/// `a . b`; long vectors as the sum of the dots of their two halves.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len();
+    if n < SPLIT_MIN {
+        return a.iter().zip(b).map(|(x, y)| x * y).sum();
+    }
+    let (x, y) = rayon::join(|| dot(&a[..n / 2], &b[..n / 2]), || dot(&a[n / 2..], &b[n / 2..]));
+    x + y
 }
 
 fn norm2(a: &[f64]) -> f64 {

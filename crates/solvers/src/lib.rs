@@ -132,7 +132,7 @@ mod value_iteration;
 
 pub use backup::{Backup, bellman_backup, greedy_policy, q_values};
 pub use policy_iteration::{PolicyIteration, SWITCH_THRESHOLD};
-pub use value_iteration::{ACCELERATION_MIN_STATES, ValueIteration};
+pub use value_iteration::{ACCELERATION_MIN_STATES, SPLIT_MIN_STATES, ValueIteration};
 
 use mdp_core::{MdpError, Policy, Reward, TabularMdp};
 
@@ -231,11 +231,15 @@ impl<P: Planner + ?Sized> PreparedPlanner for Unprepared<'_, P> {
     }
 }
 
-/// The optimal plan, exactly: value iteration to a loose bound (tolerance 1e-4), then
-/// policy iteration from its values, which ends on a policy whose values solve
-/// Bellman's equation up to the sparse LU's rounding ([`Plan::suboptimality`] bounds
-/// the rest). What the CLI's `solve` and the experiments' experts use.
+/// The optimal plan, exactly: value iteration to a tight bound (tolerance 1e-8, cheap
+/// with the multigrid Newton steps of large MDPs), then policy iteration from its
+/// values, which ends on a policy whose values solve Bellman's equation up to the
+/// sparse LU's rounding (or, from [`ACCELERATION_MIN_STATES`] states, to the iterative
+/// evaluation's certificate; [`Plan::suboptimality`] bounds the rest). What the CLI's
+/// `solve` and the experiments' experts use. From 1e-4 to 1e-8, policy iteration's
+/// steps fell from 5 to 2 at 128 x 128 and from 13 to 3 at 1024 x 1024 (12.9 s for
+/// the whole `apprentice solve` there, against 21.7 s).
 pub fn optimal_plan(mdp: &TabularMdp, reward: &Reward) -> Result<Plan> {
-    let warm = ValueIteration { tolerance: 1e-4, ..ValueIteration::default() }.plan(mdp, reward, None)?;
+    let warm = ValueIteration { tolerance: 1e-8, ..ValueIteration::default() }.plan(mdp, reward, None)?;
     PolicyIteration::default().plan(mdp, reward, Some(&warm.values))
 }

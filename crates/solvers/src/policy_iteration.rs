@@ -21,10 +21,13 @@ pub const SWITCH_THRESHOLD: f64 = 1e-12;
 /// On MDPs of fewer than [`ACCELERATION_MIN_STATES`] states each evaluation is one
 /// sparse LU of `I - gamma P_pi` ([`mdp_core::Evaluator`], symbolic factorisation
 /// shared by all policies). On larger ones it is [`mdp_core::IterativeEvaluator`]'s
-/// multigrid solve, warm-started from the previous policy's values and certified to
-/// `||v - V^pi||_inf <= 1e-13 max|R| / (1 - gamma)`; its work and memory grow about
-/// linearly with the MDP, where the LU's grow faster (5 s and 3 GB per factorisation
-/// were reported at a million states).
+/// multigrid solve, warm-started from the previous policy's values: rough at first
+/// (`1e-7` relative, switching only actions that are better by more than twice that
+/// error, so each switch is a true improvement), then, once no such switch is left,
+/// certified to `||v - V^pi||_inf <= 1e-13 max|R| / (1 - gamma)` and improved by the
+/// usual rule until no state improves. Its work and memory grow about linearly with
+/// the MDP, where the LU's grow faster (5 s and 3 GB per factorisation were reported at
+/// a million states).
 ///
 /// Use it when exact values are needed: the returned values are `V^pi` to rounding (or
 /// to that certificate), and `pi` is optimal up to [`SWITCH_THRESHOLD`] (see the crate
@@ -71,22 +74,34 @@ impl PolicyIteration {
         };
         let mut actions: Vec<usize> = (0..n).map(|s| backup_state(mdp.block(s), start, terms, s, gamma).1).collect();
         let mut bound = f64::INFINITY;
+        // Iterative evaluations start rough (see `ROUGH_TOLERANCE`); `rough` is the
+        // accuracy of the current one, zero once they are tight.
+        let mut rough = if evaluator.is_exact() { 0.0 } else { ROUGH_TOLERANCE };
         for iterations in 1..=self.max_iterations {
             let policy = Policy::deterministic(actions.clone(), n_actions)?;
-            let values = evaluator.values(&policy, &policy_reward(reward, &policy))?;
+            let accuracy = if rough > 0.0 { rough } else { EVALUATION_TOLERANCE };
+            let values = evaluator.values(&policy, &policy_reward(reward, &policy), accuracy)?;
+            // A rough evaluation is off by at most `rough * scale / (1 - gamma)`, so a
+            // switch by more than twice that (plus the threshold) is a true improvement.
+            let margin = threshold + 2.0 * rough * scale / (1.0 - gamma);
             let mut residual: f64 = 0.0;
             let mut improved = false;
             for (s, action) in actions.iter_mut().enumerate() {
                 let block = mdp.block(s);
                 let (best, best_action) = backup_state(block, &values, terms, s, gamma);
                 residual = residual.max((best - values[s]).abs());
-                if best > q_value(block, &values, terms, s, *action, gamma) + threshold {
+                if best > q_value(block, &values, terms, s, *action, gamma) + margin {
                     *action = best_action;
                     improved = true;
                 }
             }
             bound = residual / (1.0 - gamma);
             if !improved {
+                if rough > 0.0 {
+                    // No clear improvement left: evaluate the same policy tightly.
+                    rough = 0.0;
+                    continue;
+                }
                 return Ok(Plan { values, policy, suboptimality: bound, iterations });
             }
         }
@@ -103,11 +118,18 @@ impl PolicyIteration {
 /// [`SWITCH_THRESHOLD`], so that no action switches on an evaluation error.
 const EVALUATION_TOLERANCE: f64 = 0.1 * SWITCH_THRESHOLD;
 
+/// Relative accuracy of the first iterative evaluations of large MDPs: an action then
+/// switches only if it is better by more than twice their error bound (plus the
+/// threshold), so every switch improves the policy; once no such switch is left, the
+/// policy is evaluated to [`EVALUATION_TOLERANCE`] and the usual rule takes over. The
+/// rough steps need a fraction of the inner iterations of tight ones.
+const ROUGH_TOLERANCE: f64 = 1e-7;
+
 /// How [`PolicyIteration`] evaluates a policy: one sparse LU on MDPs of fewer than
 /// [`ACCELERATION_MIN_STATES`] states; on larger ones the multigrid
 /// [`IterativeEvaluator`] (linear work and memory), warm-started from the previous
-/// policy's values and certified to `||v - v^pi||_inf <= EVALUATION_TOLERANCE
-/// ||r_pi||_inf / (1 - gamma)`.
+/// policy's values and certified to `||v - v^pi||_inf <= tolerance ||r_pi||_inf / (1 -
+/// gamma)`.
 enum PolicyEvaluator<'m> {
     Exact(Evaluator<'m>),
     Iterative { evaluator: Box<IterativeEvaluator<'m>>, last: Option<Vec<f64>> },
@@ -122,12 +144,17 @@ impl<'m> PolicyEvaluator<'m> {
         })
     }
 
-    fn values(&mut self, policy: &Policy, reward_pi: &[f64]) -> Result<Vec<f64>> {
+    fn is_exact(&self) -> bool {
+        matches!(self, PolicyEvaluator::Exact(_))
+    }
+
+    /// `V^pi`: exact, or certified to `tolerance` relative (see [`IterativeEvaluator`]).
+    fn values(&mut self, policy: &Policy, reward_pi: &[f64], tolerance: f64) -> Result<Vec<f64>> {
         Ok(match self {
             PolicyEvaluator::Exact(evaluator) => evaluator.factorize(policy)?.values_for(reward_pi),
             PolicyEvaluator::Iterative { evaluator, last } => {
                 evaluator.set_policy(policy)?;
-                let values = evaluator.values_for(reward_pi, EVALUATION_TOLERANCE, last.as_deref())?.solution;
+                let values = evaluator.values_for(reward_pi, tolerance, last.as_deref())?.solution;
                 *last = Some(values.clone());
                 values
             }

@@ -42,7 +42,7 @@ impl ValueIteration {
         Ok(())
     }
 
-    pub(crate) fn solve<K: Kernel>(
+    pub(crate) fn solve<K: Kernel + Sync>(
         &self,
         mdp: &TabularMdp,
         kernel: &K,
@@ -59,6 +59,7 @@ impl ValueIteration {
         let mut values = warm.map_or_else(|| vec![0.0; n], <[f64]>::to_vec);
         let mut next = vec![0.0; n];
         let mut actions = vec![0; n];
+        let mut shadow = Vec::new();
         let mut iterations = 0;
         // A warm start may already be converged: check it before sweeping.
         let mut check = warm.is_some();
@@ -67,7 +68,7 @@ impl ValueIteration {
         loop {
             // The last allowed sweep is always a check, so that a failure reports a bound.
             if check || iterations + 1 == self.max_iterations {
-                let (lo, hi) = jacobi(kernel, &values, &mut next, &mut actions);
+                let (lo, hi) = split_jacobi(kernel, &values, &mut next, &mut actions);
                 iterations += 1;
                 let span = hi - lo;
                 if weight * span <= target {
@@ -93,7 +94,7 @@ impl ValueIteration {
                     // the slow components (whole regions whose values are too low) at once.
                     next.iter_mut().zip(&values).for_each(|(r, v)| *r -= v);
                     evaluator.set_policy(&Policy::deterministic(actions.clone(), mdp.n_actions())?)?;
-                    let step = evaluator.values_for(&next, knob("CTOL", CORRECTION_TOLERANCE), None)?;
+                    let step = evaluator.values_for(&next, CORRECTION_TOLERANCE, None)?;
                     values.iter_mut().zip(&step.solution).for_each(|(v, e)| *v += e);
                     check = false;
                     since_check = 0;
@@ -111,14 +112,13 @@ impl ValueIteration {
                 check = false;
                 continue;
             }
-            let (lo, hi) = sweep(kernel, &mut values, forward);
+            let (lo, hi) = sweep(kernel, &mut values, forward, &mut shadow);
             forward = !forward;
             iterations += 1;
             since_check += 1;
             // The sweep's own change is not a certificate (it is not `T V - V` for one
             // `V`) but predicts it: check when it would pass.
-            check = weight * (hi - lo) <= target
-                || (accelerator.is_some() && since_check >= knob("CEVERY", CORRECTION_EVERY as f64) as usize);
+            check = weight * (hi - lo) <= target || (accelerator.is_some() && since_check >= CORRECTION_EVERY);
         }
     }
 }
@@ -134,32 +134,92 @@ pub const ACCELERATION_MIN_STATES: usize = 4096;
 /// Chains of updates interleaved by [`sweep`].
 const LANES: usize = 2;
 
+/// MDPs of at least this many states are swept (and checked) as two blocks of states
+/// on two rayon tasks; below it the tasks cost more than they save.
+pub const SPLIT_MIN_STATES: usize = 1 << 18;
+
 /// One in-place Gauss-Seidel sweep; returns the smallest and largest change.
 ///
-/// Forward, the states go in the order `i, i + h` for `i = 0..h`, `h = n / 2`, then
-/// `2h..n`; backward in the exact reverse. Any order makes a Gauss-Seidel sweep; this
-/// one interleaves two chains of updates that rarely depend on each other, so that the
-/// processor overlaps them. In the plain order each update waits for the one before,
-/// often a neighbour's: measured 1.6x slower on the gridworld (10.9 against 6.5 ns per
-/// state at 128 x 128), for the same number of sweeps within 1%.
-fn sweep<K: Kernel>(kernel: &K, values: &mut [f64], forward: bool) -> (f64, f64) {
+/// From [`SPLIT_MIN_STATES`] states on, the two halves of the states are swept on two
+/// rayon tasks, each in place on its own copy of the values (the second in `shadow`):
+/// each half reads the other's values as they were before the sweep. The blocks depend
+/// only on the number of states, so the numbers do not depend on the number of threads.
+fn sweep<K: Kernel + Sync>(kernel: &K, values: &mut [f64], forward: bool, shadow: &mut Vec<f64>) -> (f64, f64) {
     let n = kernel.n_states();
-    let h = n / LANES;
+    if n < SPLIT_MIN_STATES {
+        return sweep_states(kernel, values, 0, n, forward);
+    }
+    let mid = n / 2;
+    shadow.resize(n, 0.0);
+    shadow.copy_from_slice(values);
+    let other = &mut shadow[..];
+    let ((lo, hi), (lo2, hi2)) =
+        rayon::join(|| sweep_states(kernel, values, 0, mid, forward), || sweep_states(kernel, other, mid, n, forward));
+    values[mid..].copy_from_slice(&shadow[mid..]);
+    (lo.min(lo2), hi.max(hi2))
+}
+
+/// [`jacobi`], on two rayon tasks from [`SPLIT_MIN_STATES`] states on (the same numbers).
+fn split_jacobi<K: Kernel + Sync>(kernel: &K, values: &[f64], next: &mut [f64], actions: &mut [usize]) -> (f64, f64) {
+    let n = kernel.n_states();
+    if n < SPLIT_MIN_STATES {
+        return jacobi(kernel, values, next, actions);
+    }
+    let mid = n / 2;
+    let (next_a, next_b) = next.split_at_mut(mid);
+    let (actions_a, actions_b) = actions.split_at_mut(mid);
+    let ((lo, hi), (lo2, hi2)) = rayon::join(
+        || jacobi_states(kernel, values, next_a, actions_a, 0),
+        || jacobi_states(kernel, values, next_b, actions_b, mid),
+    );
+    (lo.min(lo2), hi.max(hi2))
+}
+
+/// `next[i] = (T V)(first + i)` and its greedy action; returns the range of the change.
+fn jacobi_states<K: Kernel>(
+    kernel: &K,
+    values: &[f64],
+    next: &mut [f64],
+    actions: &mut [usize],
+    first: usize,
+) -> (f64, f64) {
+    let mut range = Range::default();
+    for (i, (out, greedy)) in next.iter_mut().zip(actions.iter_mut()).enumerate() {
+        let (v, a) = kernel.value_action(first + i, values);
+        *out = v;
+        *greedy = a;
+        range.add(v - values[first + i]);
+    }
+    (range.lo, range.hi)
+}
+
+/// One in-place Gauss-Seidel sweep over the states `start..end`.
+///
+/// Forward, the states go in the order `start + i, start + i + h` for `i = 0..h`, `h =
+/// (end - start) / 2`, then the last one if the count is odd; backward in the exact
+/// reverse. Any order makes a Gauss-Seidel sweep; this one interleaves two chains of
+/// updates that rarely depend on each other, so that the processor overlaps them. In
+/// the plain order each update waits for the one before, often a neighbour's: measured
+/// 1.6x slower on the gridworld (10.9 against 6.5 ns per state at 128 x 128), for the
+/// same number of sweeps within 1%.
+fn sweep_states<K: Kernel>(kernel: &K, values: &mut [f64], start: usize, end: usize, forward: bool) -> (f64, f64) {
+    let h = (end - start) / LANES;
+    let tail = start + LANES * h;
     let mut range = Range::default();
     if forward {
-        for i in 0..h {
+        for i in start..start + h {
             for lane in 0..LANES {
                 update(kernel, values, i + lane * h, &mut range);
             }
         }
-        for s in LANES * h..n {
+        for s in tail..end {
             update(kernel, values, s, &mut range);
         }
     } else {
-        for s in (LANES * h..n).rev() {
+        for s in (tail..end).rev() {
             update(kernel, values, s, &mut range);
         }
-        for i in (0..h).rev() {
+        for i in (start..start + h).rev() {
             for lane in (0..LANES).rev() {
                 update(kernel, values, i + lane * h, &mut range);
             }
@@ -418,7 +478,4 @@ mod tests {
             .unwrap();
         assert_eq!(again.iterations, 1);
     }
-}
-fn knob(n: &str, d: f64) -> f64 {
-    std::env::var(n).ok().and_then(|v| v.parse().ok()).unwrap_or(d)
 }

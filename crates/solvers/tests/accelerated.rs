@@ -88,3 +88,40 @@ fn the_default_preparation_forwards_to_plan() {
     let vi = ValueIteration { max_iterations: 0, ..ValueIteration::default() };
     assert!(vi.prepare(world.mdp()).is_err());
 }
+
+#[test]
+fn split_sweeps_give_the_same_numbers_on_one_thread_and_two() {
+    // From 2^18 states, the sweeps of value iteration and of the multigrid run as two
+    // blocks on rayon tasks: the numbers must not depend on the number of threads, and
+    // the plan must still meet its certificate (checked by an independent backup).
+    let config = GridworldConfig { size: 512, macrocell: 64, ..GridworldConfig::default() };
+    let world = Gridworld::new(&config, 3).unwrap();
+    let mdp = world.mdp();
+    assert!(mdp.n_states() >= solvers::SPLIT_MIN_STATES);
+    let reward = world.features().reward(world.true_weights()).unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let plan = ValueIteration::default().plan(mdp, &reward, None).unwrap();
+            let mut evaluator = mdp_core::IterativeEvaluator::new(mdp);
+            evaluator.set_policy(&plan.policy).unwrap();
+            let d = evaluator.visitation(1e-10, None).unwrap();
+            (plan, d)
+        })
+    };
+    let (one, d_one) = run(1);
+    let (two, d_two) = run(2);
+    assert_eq!(one.values, two.values);
+    assert_eq!(one.policy, two.policy);
+    assert_eq!(d_one.solution, d_two.solution);
+    assert_eq!(d_one.iterations, d_two.iterations);
+    let scale = reward.max_abs() / (1.0 - mdp.gamma());
+    assert!(one.suboptimality <= 1e-6 * scale);
+    let backup = solvers::bellman_backup(mdp, &reward, &one.values).unwrap();
+    let residual = backup.values.iter().zip(&one.values).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    // The returned values are within 1e-6 scale of V*, so one backup moves them by at
+    // most (1 + gamma) times that.
+    assert!(residual <= 2e-6 * scale, "Bellman residual {residual}");
+    assert!(d_one.error_bound <= 1e-10 / (1.0 - mdp.gamma()) + 1e-15);
+    assert!((d_one.solution.iter().sum::<f64>() * (1.0 - mdp.gamma()) - 1.0).abs() < 1e-8);
+}
