@@ -6,11 +6,14 @@
 //! - `prop`: the property tests of the paper's bounds at a high case count.
 //! - `bench`: the criterion benchmarks of the planners; `bench --vs-python` times the
 //!   CLI against a numpy/scipy reference on the same gridworld file.
+//! - `scale`: time and peak memory of `apprentice solve` and `apprentice learn` as whole
+//!   processes on gridworlds of growing size, with a table, CSV and log-log plot.
 
 mod bench;
 mod figures;
 mod plot;
 mod prop;
+mod scale;
 mod table1;
 
 use std::path::PathBuf;
@@ -43,6 +46,9 @@ enum Command {
         #[arg(long)]
         cases: Option<u32>,
     },
+    /// Times `apprentice solve` and `apprentice learn` (whole processes, with peak memory)
+    /// on gridworlds of growing size into DIR (default target/scale).
+    Scale(scale::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +58,7 @@ fn main() -> ExitCode {
         Command::Bench { vs_python: true } => bench::vs_python(&workspace_root()),
         Command::Bench { vs_python: false } => bench(),
         Command::Prop { cases } => prop::run(cases),
+        Command::Scale(args) => scale::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -181,3 +181,118 @@ pub fn fig4_methods(dir: &Path, rows: &[Fig4Row], config: &Fig4MethodsConfig) ->
     };
     write_both(dir, "fig4-methods", &axes, &curves(&experiments::fig4_methods::METHODS, points))
 }
+
+/// A log-log plot of seconds against states (`cargo xtask scale`): one curve per
+/// `(label, points)`, each with a dashed slope-1 reference line (linear growth) through
+/// its smallest point, into `DIR/scale.svg` and `DIR/scale.png`.
+pub fn scale(dir: &Path, caption: &str, curves: &[(&str, Vec<(f64, f64)>)]) -> Result<(), String> {
+    fn draw_scale<DB: DrawingBackend>(
+        root: &DrawingArea<DB, Shift>,
+        caption: &str,
+        curves: &[(&str, Vec<(f64, f64)>)],
+    ) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        let e = |e: DrawingAreaErrorKind<DB::ErrorType>| format!("drawing: {e:?}");
+        root.fill(&WHITE).map_err(e)?;
+        // Each reference: from the curve's smallest x to the largest x of the plot.
+        let x_max = curves.iter().flat_map(|c| c.1.iter()).map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        let references: Vec<Vec<(f64, f64)>> = curves
+            .iter()
+            .map(|(_, points)| {
+                points
+                    .iter()
+                    .copied()
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .map_or_else(Vec::new, |(x, y)| vec![(x, y), (x_max, y * x_max / x)])
+            })
+            .collect();
+        let all = curves.iter().flat_map(|c| c.1.iter()).chain(references.iter().flatten());
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in all.filter(|p| p.0 > 0.0 && p.1 > 0.0) {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        if !(x0.is_finite() && y0.is_finite()) {
+            return Err("scale plot: no positive points".to_owned());
+        }
+        let (x0, x1, y0, y1) = (x0 / 1.6, x1 * 1.6, y0 / 2.0, y1 * 2.0);
+        let mut chart = ChartBuilder::on(root)
+            .caption(caption, ("sans-serif", 22))
+            .margin(18)
+            .x_label_area_size(48)
+            .y_label_area_size(72)
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("States (log scale)")
+            .y_desc("Seconds, whole process (log scale)")
+            .x_label_formatter(&|&x| match x {
+                x if x >= 1e6 => format!("{}M", x / 1e6),
+                x if x >= 1e4 => format!("{}k", x / 1e3),
+                x => format!("{x:.0}"),
+            })
+            .y_label_formatter(&|&y| {
+                // Two significant digits at most, without binary noise (0.7, not 0.7000000000000001).
+                let digits = (1 - y.log10().floor() as i32).max(0) as usize;
+                let text = format!("{y:.digits$}");
+                if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.').to_owned() } else { text }
+            })
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 17))
+            .draw()
+            .map_err(e)?;
+        for (i, ((label, points), (reference, color))) in curves.iter().zip(references.iter().zip(COLORS)).enumerate() {
+            chart
+                .draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))
+                .map_err(e)?
+                .label(*label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2)));
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled()))).map_err(e)?;
+            let dashes = chart
+                .draw_series(DashedLineSeries::new(reference.iter().copied(), 8, 5, color.stroke_width(1)))
+                .map_err(e)?;
+            if i + 1 == curves.len() {
+                // One legend entry for all the references, after the curves.
+                dashes.label("dashed: slope 1 (linear growth) through each curve's smallest point").legend(
+                    move |(x, y)| {
+                        plotters::element::DashedPathElement::new(
+                            vec![(x, y), (x + 24, y)],
+                            6,
+                            3,
+                            BLACK.stroke_width(1),
+                        )
+                    },
+                );
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font(("sans-serif", 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+        root.present().map_err(e)
+    }
+
+    register_font();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        draw_scale(&root, caption, curves)?;
+    }
+    apprentice::output::write_atomically(&dir.join("scale.svg"), svg.as_bytes())
+        .map_err(|e| format!("scale.svg: {e}"))?;
+    let png = dir.join("scale.png");
+    apprentice::output::write_through(&png, |tmp| -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(tmp, SIZE).into_drawing_area();
+        Ok(draw_scale(&root, caption, curves)?)
+    })
+    .map_err(|e| format!("{}: {e}", png.display()))
+}
