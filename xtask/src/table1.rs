@@ -135,7 +135,10 @@ fn markdown(config: &Table1Config, runs: &[StyleRun], seconds: f64) -> String {
         let r = &run.row;
         let ours = r.expert.max_gap(&r.learned);
         let theirs = paper[0].iter().zip(paper[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        let exact: Vec<String> = r.expert_exact.values().iter().map(|v| format!("{v:.3}")).collect();
+        // Feature expectations are non-negative; the iterative evaluation of this
+        // 86,515-state MDP can leave an entry at about -1e-15 (within its 1e-12
+        // certificate), which would print as "-0.000".
+        let exact: Vec<String> = r.expert_exact.values().iter().map(|v| format!("{:.3}", v.max(0.0))).collect();
         md.push_str(&format!(
             "| {} | {ours:.4} | {theirs:.4} | {} | {} | {} | {:.4} | {:.0} |\n",
             r.style,
