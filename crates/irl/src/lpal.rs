@@ -26,7 +26,9 @@
 //! exact, Eq. 4) and `upper = (1 - gamma) (D . v - w . mu_E) + max_s (T_w v - v)(s)`
 //! bracket `v*` (MacQueen's bound `V*_w <= v + max(T_w v - v) / (1 - gamma)`). The
 //! answer is accepted only if Clarabel reports `Solved` or `AlmostSolved` *and* the
-//! bracket is narrower than [`LpalConfig::certificate_tolerance`].
+//! bracket is narrower than [`LpalConfig::certificate_tolerance`]; if it is not, the LP
+//! is solved once more with Clarabel's gap and feasibility tolerances at 1e-11 (its
+//! defaults are 1e-8) before the answer is refused.
 //!
 //! # Size
 //! `|S| |A| + 1` variables, `|S|` equality rows, `k + |S| |A|` inequality rows; the
@@ -116,6 +118,13 @@ pub fn lpal_solution(
     lpal_with(mdp, features, mu_expert, config, settings)
 }
 
+/// Clarabel's gap and feasibility tolerances for the second attempt, when the first
+/// solution's certified bracket is wider than asked (Clarabel's defaults are 1e-8).
+const REFINED_TOLERANCE: f64 = 1e-11;
+
+/// [`lpal_attempt`], and if its bracket is too wide, once more with Clarabel's tolerances
+/// at [`REFINED_TOLERANCE`]: on a Figure 4 instance (16,384 states, 64 features) the
+/// default tolerances left a bracket of 2.5e-6 against the 1e-6 asked for.
 fn lpal_with(
     mdp: &TabularMdp,
     features: &Features,
@@ -123,6 +132,35 @@ fn lpal_with(
     config: &LpalConfig,
     settings: DefaultSettings<f64>,
 ) -> Result<LpalSolution> {
+    let refined = DefaultSettings {
+        tol_gap_abs: REFINED_TOLERANCE,
+        tol_gap_rel: REFINED_TOLERANCE,
+        tol_feas: REFINED_TOLERANCE,
+        ..settings.clone()
+    };
+    match lpal_attempt(mdp, features, mu_expert, config, settings)? {
+        Attempt::Certified(solution) => Ok(solution),
+        Attempt::Wide(_) => match lpal_attempt(mdp, features, mu_expert, config, refined)? {
+            Attempt::Certified(solution) => Ok(solution),
+            Attempt::Wide(why) => Err(IrlError::Solver { problem: PROBLEM, status: why, iteration: None }),
+        },
+    }
+}
+
+/// What one solve of the LP gave.
+enum Attempt {
+    Certified(LpalSolution),
+    /// Solved, but the bracket is wider than the tolerance (the message says so).
+    Wide(String),
+}
+
+fn lpal_attempt(
+    mdp: &TabularMdp,
+    features: &Features,
+    mu_expert: &[f64],
+    config: &LpalConfig,
+    settings: DefaultSettings<f64>,
+) -> Result<Attempt> {
     config.validate()?;
     let k = check_inputs(mdp, features, mu_expert)?;
     let (n, n_actions, gamma) = (mdp.n_states(), mdp.n_actions(), mdp.gamma());
@@ -216,7 +254,7 @@ fn lpal_with(
     let upper = (1.0 - gamma) * (dot(mdp.initial(), values) - dot(&w, mu_expert)) + backup.residual_max;
     let gap = upper - lower;
     if gap.is_nan() || gap > config.certificate_tolerance {
-        return Err(fail(format!(
+        return Ok(Attempt::Wide(format!(
             "{status} with game-value bracket [{lower:e}, {upper:e}] wider than {:e}",
             config.certificate_tolerance
         )));
@@ -234,7 +272,7 @@ fn lpal_with(
         converged: true,
         game_value: Some(GameValue { lower, upper }),
     };
-    Ok(LpalSolution { visitation, game_value, outcome })
+    Ok(Attempt::Certified(LpalSolution { visitation, game_value, outcome }))
 }
 
 #[cfg(test)]
@@ -262,6 +300,19 @@ mod tests {
         let one = DefaultSettings { verbose: false, max_iter: 1, ..DefaultSettings::default() };
         let err = lpal_with(&mdp, &phi, &[0.0, 0.0], &LpalConfig::default(), one).unwrap_err();
         assert_eq!(err.to_string(), "the lpal linear program was not solved: solver status MaxIterations");
+        // A first solve too rough for the certificate is refined once, then accepted.
+        let rough = DefaultSettings {
+            verbose: false,
+            tol_gap_abs: 1e-2,
+            tol_gap_rel: 1e-2,
+            tol_feas: 1e-2,
+            ..DefaultSettings::default()
+        };
+        let first = lpal_attempt(&mdp, &phi, &[0.3, 0.2], &LpalConfig::default(), rough.clone()).unwrap();
+        assert!(matches!(first, Attempt::Wide(_)), "the rough solve should not be certified");
+        let refined = lpal_with(&mdp, &phi, &[0.3, 0.2], &LpalConfig::default(), rough).unwrap();
+        let gv = refined.outcome.game_value.unwrap();
+        assert!(gv.upper - gv.lower <= 1e-6, "{gv:?}");
         let bad = LpalConfig { certificate_tolerance: 0.0, ..LpalConfig::default() };
         assert!(matches!(lpal(&mdp, &phi, &[0.0, 0.0], &bad), Err(IrlError::Config { .. })));
         assert!(matches!(lpal(&mdp, &phi, &[0.0], &LpalConfig::default()), Err(IrlError::Length { .. })));
