@@ -8,17 +8,7 @@ use serde_json::{Value, json};
 
 /// A valid 3-state, 2-action file to break one field at a time.
 fn valid() -> Value {
-    json!({
-        "states": 3, "actions": 2, "discount": 0.9,
-        "initial": [1.0, 0.0, 0.0],
-        "transitions": [
-            [0, 0, 1, 0.7], [0, 0, 0, 0.3], [0, 1, 2, 1.0],
-            [1, 0, 1, 1.0], [1, 1, 0, 1.0],
-            [2, 0, 2, 1.0], [2, 1, 1, 0.5], [2, 1, 2, 0.5]
-        ],
-        "features": [[1, 0], [0, 1], [0, 0]],
-        "reward_weights": [0.5, -0.5]
-    })
+    common::valid_mdp()
 }
 
 #[track_caller]

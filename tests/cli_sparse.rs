@@ -91,19 +91,11 @@ fn general_sparse_features_give_identical_output() {
     check_same_output(&dense, &sparse);
 }
 
-/// A valid 3-state, 2-action file (that of tests/cli_errors.rs) with sparse features.
+/// The valid file of tests/cli_errors.rs with its features in the sparse form.
 fn valid() -> Value {
-    json!({
-        "states": 3, "actions": 2, "discount": 0.9,
-        "initial": [1.0, 0.0, 0.0],
-        "transitions": [
-            [0, 0, 1, 0.7], [0, 0, 0, 0.3], [0, 1, 2, 1.0],
-            [1, 0, 1, 1.0], [1, 1, 0, 1.0],
-            [2, 0, 2, 1.0], [2, 1, 1, 0.5], [2, 1, 2, 0.5]
-        ],
-        "features": {"n_features": 2, "rows": [[[0, 1]], [[1, 1]], []]},
-        "reward_weights": [0.5, -0.5]
-    })
+    let mut file = common::valid_mdp();
+    file["features"] = json!({"n_features": 2, "rows": [[[0, 1]], [[1, 1]], []]});
+    file
 }
 
 #[track_caller]

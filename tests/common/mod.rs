@@ -11,6 +11,21 @@ use rand::{RngExt, SeedableRng};
 use serde_json::{Value, json};
 
 /// Runs `apprentice` with `args` and returns its output.
+/// A valid 3-state, 2-action MDP file, for tests that break one field at a time.
+pub fn valid_mdp() -> Value {
+    json!({
+        "states": 3, "actions": 2, "discount": 0.9,
+        "initial": [1.0, 0.0, 0.0],
+        "transitions": [
+            [0, 0, 1, 0.7], [0, 0, 0, 0.3], [0, 1, 2, 1.0],
+            [1, 0, 1, 1.0], [1, 1, 0, 1.0],
+            [2, 0, 2, 1.0], [2, 1, 1, 0.5], [2, 1, 2, 0.5]
+        ],
+        "features": [[1, 0], [0, 1], [0, 0]],
+        "reward_weights": [0.5, -0.5]
+    })
+}
+
 pub fn run(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_apprentice")).args(args).output().expect("the binary runs")
 }
