@@ -29,7 +29,7 @@
 use std::collections::HashMap;
 use std::hash::{Hash, Hasher};
 
-use mdp_core::{Evaluator, FeatureKind, Features, Mixture, Policy, TabularMdp, dot, features_from_visitation};
+use mdp_core::{FeatureKind, Features, Mixture, Policy, TabularMdp, dot};
 
 use crate::error::{IrlError, Result, check_finite, check_length};
 
@@ -203,24 +203,6 @@ pub(crate) fn check_inputs(mdp: &TabularMdp, features: &Features, mu_expert: &[f
 /// `||a - b||_2`.
 pub(crate) fn distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
-}
-
-/// Exact feature expectations of the policies of one MDP (one symbolic LU).
-pub(crate) struct MuEvaluator<'a> {
-    evaluator: Evaluator<'a>,
-    features: &'a Features,
-}
-
-impl<'a> MuEvaluator<'a> {
-    pub(crate) fn new(mdp: &'a TabularMdp, features: &'a Features) -> Result<Self> {
-        Ok(Self { evaluator: Evaluator::new(mdp)?, features })
-    }
-
-    /// `mu(policy)`, Eq. 4.
-    pub(crate) fn mu(&self, policy: &Policy) -> Result<Vec<f64>> {
-        let d = self.evaluator.factorize(policy)?.visitation();
-        Ok(features_from_visitation(self.features, policy, &d))
-    }
 }
 
 /// Distinct policies with their feature expectations and multiplicities.

@@ -1,13 +1,10 @@
 //! The expert's feature expectations `mu_E`: exactly from a policy (Eq. 4) or
 //! estimated from demonstrations (Eq. 5).
 
-use mdp_core::{
-    Features, IterativeEvaluator, Policy, TabularMdp, Trajectory, empirical_feature_expectations, feature_expectations,
-    features_from_visitation,
-};
+use mdp_core::{Features, Policy, TabularMdp, Trajectory, empirical_feature_expectations};
 
 use crate::error::{IrlError, Result};
-use crate::learn::{ITERATIVE_MU_MIN_STATES, check_features};
+use crate::learn::{MuSolver, check_features};
 
 /// The certified accuracy of [`mu_expert_exact`] on large MDPs: the visitation within
 /// `EXPERT_TOLERANCE / (1 - gamma)` of the exact one in the 1-norm.
@@ -20,13 +17,7 @@ pub const EXPERT_TOLERANCE: f64 = 1e-12;
 /// [`EXPERT_TOLERANCE`]` * max phi / (1 - gamma)` of the exact value.
 pub fn mu_expert_exact(mdp: &TabularMdp, features: &Features, expert: &Policy) -> Result<Vec<f64>> {
     check_features(mdp, features)?;
-    if mdp.n_states() < ITERATIVE_MU_MIN_STATES {
-        return Ok(feature_expectations(mdp, features, expert)?);
-    }
-    let mut evaluator = IterativeEvaluator::new(mdp);
-    evaluator.set_policy(expert)?;
-    let d = evaluator.visitation(EXPERT_TOLERANCE, None)?;
-    Ok(features_from_visitation(features, expert, &d.solution))
+    MuSolver::new(mdp, EXPERT_TOLERANCE)?.mu(features, expert)
 }
 
 /// The estimate `mu_hat_E = (1/m) sum_i sum_t gamma^t phi(s_t^(i))` of Eq. 5 from `m`
@@ -49,8 +40,9 @@ pub fn mu_expert_empirical(mdp: &TabularMdp, features: &Features, demonstrations
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learn::ITERATIVE_MU_MIN_STATES;
     use crate::test_support::two_states;
-    use mdp_core::{MdpError, epsilon_horizon, sample_trajectories};
+    use mdp_core::{MdpError, epsilon_horizon, feature_expectations, sample_trajectories};
     use rand::{SeedableRng, rngs::StdRng};
 
     fn traj(states: Vec<usize>) -> Trajectory {

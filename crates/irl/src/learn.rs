@@ -279,7 +279,7 @@ pub fn apprenticeship_observed(
     check_length("expert feature expectations", mu_expert, k)?;
     check_finite("expert feature expectations", mu_expert)?;
 
-    let mut mu_solver = MuSolver::new(mdp)?;
+    let mut mu_solver = MuSolver::new(mdp, MU_TOLERANCE)?;
     let mut planner = planner.prepare(mdp)?;
 
     // Step 1: a random deterministic policy.
@@ -347,30 +347,40 @@ pub(crate) const ITERATIVE_MU_MIN_STATES: usize = 4096;
 /// the paper's gamma), far below the distances the loop resolves.
 pub(crate) const MU_TOLERANCE: f64 = 1e-10;
 
-/// How step 5 computes `mu(pi)`: a sparse LU per policy (exact), or for large MDPs the
-/// multigrid-preconditioned iterative solve, whose work grows about linearly with the
-/// MDP and whose accuracy is certified by its residual (see [`IterativeEvaluator`]),
-/// started from the last visitation it computed.
-enum MuSolver<'m> {
+/// How the crate computes `mu(pi)` (Eq. 4) for the policies of one MDP: a sparse LU
+/// per policy (exact, one symbolic factorisation), or the multigrid-preconditioned
+/// iterative solve, whose work grows about linearly with the MDP and whose accuracy is
+/// certified by its residual (see [`IterativeEvaluator`]), each solve started from the
+/// last visitation it computed.
+pub(crate) enum MuSolver<'m> {
     Exact(Evaluator<'m>),
-    Iterative(Box<IterativeEvaluator<'m>>, Option<Vec<f64>>),
+    Iterative { evaluator: Box<IterativeEvaluator<'m>>, tolerance: f64, last: Option<Vec<f64>> },
 }
 
 impl<'m> MuSolver<'m> {
-    fn new(mdp: &'m TabularMdp) -> Result<Self> {
-        Ok(if mdp.n_states() >= ITERATIVE_MU_MIN_STATES {
-            MuSolver::Iterative(Box::new(IterativeEvaluator::new(mdp)), None)
+    /// The LU below [`ITERATIVE_MU_MIN_STATES`] states, the iterative solve to
+    /// `tolerance` (relative, see [`IterativeEvaluator::visitation`]) from there on:
+    /// step 5 of the loop uses [`MU_TOLERANCE`].
+    pub(crate) fn new(mdp: &'m TabularMdp, tolerance: f64) -> Result<Self> {
+        if mdp.n_states() >= ITERATIVE_MU_MIN_STATES {
+            let evaluator = Box::new(IterativeEvaluator::new(mdp));
+            Ok(MuSolver::Iterative { evaluator, tolerance, last: None })
         } else {
-            MuSolver::Exact(Evaluator::new(mdp)?)
-        })
+            Self::exact(mdp)
+        }
     }
 
-    fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
+    /// The sparse LU whatever the size.
+    pub(crate) fn exact(mdp: &'m TabularMdp) -> Result<Self> {
+        Ok(MuSolver::Exact(Evaluator::new(mdp)?))
+    }
+
+    pub(crate) fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
         let d = match self {
             MuSolver::Exact(evaluator) => evaluator.factorize(policy)?.visitation(),
-            MuSolver::Iterative(evaluator, last) => {
+            MuSolver::Iterative { evaluator, tolerance, last } => {
                 evaluator.set_policy(policy)?;
-                let d = evaluator.visitation(MU_TOLERANCE, last.as_deref())?.solution;
+                let d = evaluator.visitation(*tolerance, last.as_deref())?.solution;
                 *last = Some(d.clone());
                 d
             }

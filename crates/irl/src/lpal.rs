@@ -39,10 +39,9 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use mdp_core::{Features, Policy, TabularMdp, dot};
 
-use crate::beyond::{
-    BeyondIteration, BeyondMethod, BeyondOutcome, GameValue, MuEvaluator, check_inputs, distance, game_margin,
-};
+use crate::beyond::{BeyondIteration, BeyondMethod, BeyondOutcome, GameValue, check_inputs, distance, game_margin};
 use crate::error::{IrlError, Result};
+use crate::learn::MuSolver;
 
 const PROBLEM: &str = "lpal linear program";
 
@@ -239,7 +238,7 @@ fn lpal_attempt(
         }
     }
     let policy = Policy::stochastic(table, n_actions)?;
-    let mu = MuEvaluator::new(mdp, features)?.mu(&policy)?;
+    let mu = MuSolver::exact(mdp)?.mu(features, &policy)?;
     let lower = game_margin(&mu, mu_expert, gamma);
 
     // The dual: simplex weights on the margins, values on the flow rows.

@@ -32,10 +32,11 @@ use mdp_core::{Features, TabularMdp};
 use solvers::Planner;
 
 use crate::beyond::{
-    BeyondIteration, BeyondMethod, BeyondOutcome, GameValue, MuEvaluator, PolicySet, advantage, check_inputs, distance,
-    game_margin, normalized,
+    BeyondIteration, BeyondMethod, BeyondOutcome, GameValue, PolicySet, advantage, check_inputs, distance, game_margin,
+    normalized,
 };
 use crate::error::{IrlError, Result};
+use crate::learn::MuSolver;
 
 /// The parameters of [`mwal`].
 #[derive(Debug, Clone, PartialEq)]
@@ -122,7 +123,7 @@ pub fn mwal(
     }
     let beta = 1.0 / (1.0 + (2.0 * (k as f64).ln() / t_max as f64).sqrt());
 
-    let evaluator = MuEvaluator::new(mdp, features)?;
+    let mut mu_solver = MuSolver::exact(mdp)?;
     let mut set = PolicySet::default();
     let mut weights = vec![1.0; k];
     let mut w_sum = vec![0.0; k];
@@ -133,7 +134,7 @@ pub fn mwal(
     for t in 1..=t_max {
         let w = normalized(&weights);
         let plan = planner.plan(mdp, &features.reward(&w)?, warm.as_deref())?;
-        let j = set.add(plan.policy, |p| evaluator.mu(p))?;
+        let j = set.add(plan.policy, |p| mu_solver.mu(features, p))?;
         let mu = &set.mus[j];
         upper = upper.min(scale * (advantage(&w, mu, mu_expert) + plan.suboptimality));
         for ((wi, &m), &e) in weights.iter_mut().zip(mu).zip(mu_expert) {
