@@ -13,7 +13,7 @@ pub const EXPERT_TOLERANCE: f64 = 1e-12;
 /// `mu_E = mu(pi_E)` exactly (Eq. 4), for an expert given as a policy.
 ///
 /// On MDPs of fewer than 4096 states by one sparse LU; on larger ones by the multigrid
-/// [`IterativeEvaluator`] (linear work and memory), every entry certified within
+/// [`mdp_core::IterativeEvaluator`] (linear work and memory), every entry certified within
 /// [`EXPERT_TOLERANCE`]` * max phi / (1 - gamma)` of the exact value.
 pub fn mu_expert_exact(mdp: &TabularMdp, features: &Features, expert: &Policy) -> Result<Vec<f64>> {
     check_features(mdp, features)?;
