@@ -147,7 +147,9 @@ impl TabularMdp {
         let mut rest = entries.as_slice();
         offsets.push(0);
         for state in 0..n_states as u32 {
-            let split = rest.partition_point(|e| e.0 == state);
+            // A linear scan: a binary search over the whole remaining list missed the
+            // cache at every step (about 1 s of the 1024 x 1024 gridworld's load).
+            let split = rest.iter().position(|e| e.0 != state).unwrap_or(rest.len());
             let (here, tail) = rest.split_at(split);
             rest = tail;
             let first = successors.len();
