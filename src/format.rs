@@ -188,7 +188,17 @@ pub fn read_mdp(path: &Path) -> Result<MdpFile> {
 
 /// Parses JSON; a content error names the field it happened in (`actions: invalid
 /// value ...`, `transitions[4][1]: ...`).
+///
+/// A valid file is parsed once without tracking paths; only a file that fails is parsed
+/// again with `serde_path_to_error`, for the message. The tracking made the load of
+/// the 1024 x 1024 gridworld's 504 MB file take about 6 s instead of 3.5 s.
 fn parse_json<'a, T: Deserialize<'a>>(path: &Path, bytes: &'a [u8]) -> Result<T> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    if let Ok(value) = T::deserialize(&mut de)
+        && de.end().is_ok()
+    {
+        return Ok(value);
+    }
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut de)
         .map_err(|e| FormatError::Json { path: path.to_owned(), message: json_message(&e) })?;
