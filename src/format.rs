@@ -190,8 +190,9 @@ pub fn read_mdp(path: &Path) -> Result<MdpFile> {
 /// value ...`, `transitions[4][1]: ...`).
 ///
 /// A valid file is parsed once without tracking paths; only a file that fails is parsed
-/// again with `serde_path_to_error`, for the message. The tracking made the load of
-/// the 1024 x 1024 gridworld's 504 MB file take about 6 s instead of 3.5 s.
+/// again with `serde_path_to_error`, for the message. The tracking cost about a fifth
+/// of the load of the 1024 x 1024 gridworld's 504 MB file (7.0-7.8 s against 5.5-6.0 s
+/// for reading and building the MDP, measured on a busy machine).
 fn parse_json<'a, T: Deserialize<'a>>(path: &Path, bytes: &'a [u8]) -> Result<T> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
     if let Ok(value) = T::deserialize(&mut de)
