@@ -240,7 +240,7 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 ///
 /// The same systems as [`Evaluator`], `(I - gamma P_pi^T) d = D` and
 /// `(I - gamma P_pi) v = r_pi`, solved by restarted GMRES preconditioned with an
-/// aggregation multigrid W-cycle (Gauss-Seidel smoothing; the aggregates and every
+/// aggregation multigrid V-cycle (Gauss-Seidel smoothing; the aggregates and every
 /// level's sparsity pattern are built once per MDP in [`IterativeEvaluator::new`], only
 /// the numbers are filled in per policy). The work per solve is close to linear in the
 /// number of transitions, where a sparse LU grows faster and needs much more memory.
@@ -280,7 +280,7 @@ pub struct Certified {
     pub residual: f64,
     /// `residual / (1 - gamma)`: a bound on `||d - d*||_1` or `||v - v*||_inf`.
     pub error_bound: f64,
-    /// Inner GMRES iterations (each one W-cycle); 0 if the warm start was accepted as it was.
+    /// Inner GMRES iterations (each one V-cycle); 0 if the warm start was accepted as it was.
     pub iterations: usize,
     /// Whether the sparse LU had to be used.
     pub exact_fallback: bool,

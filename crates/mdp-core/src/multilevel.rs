@@ -10,10 +10,8 @@
 //! piecewise-constant `Q` is a sum over blocks), the coarsest level factorised densely.
 //! Since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems.
 //!
-//! A W-cycle preconditions restarted GMRES: on each level, [`SWEEPS`] Gauss-Seidel sweeps
-//! in alternating directions, the coarse correction, [`SWEEPS`] more; the coarse problem
-//! is solved by [`COARSE_CYCLES`] cycles of the level below (exactly at the coarsest).
-//! The caller certifies the answer from its true residual.
+//! A V-cycle (one forward Gauss-Seidel sweep, coarse correction, one backward sweep)
+//! preconditions restarted GMRES; the caller certifies the answer from its true residual.
 
 use crate::{Policy, TabularMdp};
 
@@ -38,14 +36,14 @@ const MAX_LEVELS: usize = 16;
 const RESTART: usize = 16;
 /// Gauss-Seidel sweeps before and after each coarse correction (alternating directions).
 const SWEEPS: usize = 2;
-/// Cycles of the level below that solve each coarse problem (2: a W-cycle). With one
-/// (a V-cycle) the iterations grew with the number of levels: the loop's feature
-/// expectations took 24 GMRES iterations at 128 x 128 and 40 at 1024 x 1024, against 19
-/// and 26 with two, for a cycle that costs about 1.3x as much (the levels shrink about
-/// 4.5x each). Three were no better than two.
-const COARSE_CYCLES: usize = 2;
 /// Scaling of the coarse correction. Piecewise-constant prolongation undershoots smooth
 /// errors; measured on the 128 x 128 gridworld, 1.5 saved about 15% of the iterations.
+///
+/// Not a W-cycle: solving each coarse problem by two cycles cut the gridworld's GMRES
+/// iterations (24 -> 19 per visitation of the IRL loop at 128 x 128, about 40 -> 26 at
+/// 1024 x 1024, whose run took 157 s instead of about 190 s), but on the highway MDP
+/// some solves then ran into the 600 iterations of the LU fallback and Table 1 took 313
+/// s instead of 86 s (docs/performance.md).
 const OVER_CORRECTION: f64 = 1.5;
 
 /// A compressed sparse row pattern with the position of each diagonal entry.
@@ -486,7 +484,7 @@ impl Numeric {
         x[mid..].copy_from_slice(&shadow[mid..]);
     }
 
-    /// `x = K b`, one W-cycle from zero, at level 0. Uses the work space of levels >= 1.
+    /// `x = K b`, one V-cycle from zero, at level 0. Uses the work space of levels >= 1.
     fn precondition(&mut self, h: &Hierarchy, level: usize, side: Side, b: &[f64], x: &mut [f64]) {
         let mut work = std::mem::take(&mut self.work);
         x.iter_mut().for_each(|v| *v = 0.0);
@@ -523,11 +521,7 @@ impl Numeric {
         }
         let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
         cx.iter_mut().for_each(|v| *v = 0.0);
-        // The coarsest level is solved exactly by one call.
-        let cycles = if l + 1 == last { 1 } else { COARSE_CYCLES };
-        for _ in 0..cycles {
-            self.cycle(h, l + 1, side, &cb, &mut cx, below);
-        }
+        self.cycle(h, l + 1, side, &cb, &mut cx, below);
         let agg = &h.levels[l].agg;
         update_rows(x, |i, xi| *xi += OVER_CORRECTION * cx[agg[i] as usize]);
         below[0].x = cx;
@@ -542,7 +536,7 @@ impl Numeric {
         self.residual(h, 0, side, b, x, out);
     }
 
-    /// Restarted GMRES on `M x = b`, right-preconditioned by the W-cycle, from `x`; stops
+    /// Restarted GMRES on `M x = b`, right-preconditioned by the V-cycle, from `x`; stops
     /// when the (recurrence) 2-norm of the residual is at most `target` or after
     /// `max_iterations` inner iterations. Returns the inner iterations done.
     ///
