@@ -376,16 +376,20 @@ impl<'m> MuSolver<'m> {
     }
 
     pub(crate) fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
-        let d = match self {
-            MuSolver::Exact(evaluator) => evaluator.factorize(policy)?.visitation(),
+        match self {
+            MuSolver::Exact(evaluator) => {
+                let d = evaluator.factorize(policy)?.visitation();
+                Ok(features_from_visitation(features, policy, &d))
+            }
             MuSolver::Iterative { evaluator, tolerance, last } => {
                 evaluator.set_policy(policy)?;
                 let d = evaluator.visitation(*tolerance, last.as_deref())?.solution;
-                *last = Some(d.clone());
-                d
+                let mu = features_from_visitation(features, policy, &d);
+                // Kept as the next solve's start (moved, not copied).
+                *last = Some(d);
+                Ok(mu)
             }
-        };
-        Ok(features_from_visitation(features, policy, &d))
+        }
     }
 }
 
