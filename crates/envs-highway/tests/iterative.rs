@@ -2,10 +2,10 @@
 //! hard case of the project for it: its dynamics are nearly deterministic and cyclic,
 //! where the gridworld's diffuse. On the default road (86,515 states) the visitation of
 //! planned policies must be certified by the multigrid itself (no fallback to the sparse
-//! LU after 600 GMRES iterations) and agree with the LU within its certificate, and so
-//! must the rough values solves of value iteration's Newton steps. The W-cycle tried on
-//! 2026-12-13 fails this test: a rough values solve ran into the fallback
-//! (docs/performance.md).
+//! LU after 600 GMRES iterations) and agree with the LU within its certificate, and a
+//! rough values solve (the tolerance of value iteration's Newton steps, uncapped) must
+//! also converge without it. A W-cycle that over-corrected on every level fails this
+//! test: a rough values solve ran into the fallback (docs/performance.md).
 
 use envs_highway::{HighwayConfig, HighwayMdp};
 use mdp_core::{Evaluator, IterativeEvaluator, policy_reward};

@@ -240,7 +240,7 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 ///
 /// The same systems as [`Evaluator`], `(I - gamma P_pi^T) d = D` and
 /// `(I - gamma P_pi) v = r_pi`, solved by restarted GMRES preconditioned with an
-/// aggregation multigrid V-cycle (Gauss-Seidel smoothing; the aggregates and every
+/// aggregation multigrid W-cycle (Gauss-Seidel smoothing; the aggregates and every
 /// level's sparsity pattern are built once per MDP in [`IterativeEvaluator::new`], only
 /// the numbers are filled in per policy). The work per solve is close to linear in the
 /// number of transitions, where a sparse LU grows faster and needs much more memory.
@@ -280,7 +280,7 @@ pub struct Certified {
     pub residual: f64,
     /// `residual / (1 - gamma)`: a bound on `||d - d*||_1` or `||v - v*||_inf`.
     pub error_bound: f64,
-    /// Inner GMRES iterations (each one V-cycle); 0 if the warm start was accepted as it was.
+    /// Inner GMRES iterations (each one W-cycle); 0 if the warm start was accepted as it was.
     pub iterations: usize,
     /// Whether the sparse LU had to be used.
     pub exact_fallback: bool,
@@ -324,7 +324,7 @@ impl<'m> IterativeEvaluator<'m> {
             }
             None => mdp.initial().iter().map(|x| x / (1.0 - mdp.gamma())).collect(),
         };
-        self.solve(Side::Visitation, mdp.initial(), start, tolerance)
+        self.solve(Side::Visitation, mdp.initial(), start, tolerance, None)
     }
 
     /// The values of the current policy for per-state rewards `reward_pi` (see
@@ -340,10 +340,31 @@ impl<'m> IterativeEvaluator<'m> {
             }
             None => vec![0.0; n],
         };
-        self.solve(Side::Values, reward_pi, start, tolerance)
+        self.solve(Side::Values, reward_pi, start, tolerance, None)
     }
 
-    fn solve(&mut self, side: Side, b: &[f64], mut x: Vec<f64>, tolerance: f64) -> Result<Certified> {
+    /// A rough solve of the values of the current policy, from zero: like
+    /// [`IterativeEvaluator::values_for`], but after `max_iterations` inner iterations it
+    /// stops where it is, without the fallback to the sparse LU. The answer's `residual`
+    /// and `error_bound` say how far it got; they can exceed `tolerance`. For uses that
+    /// need an improvement rather than a certificate, such as value iteration's Newton
+    /// steps, where one slow solve costs more than the steps it would save.
+    pub fn values_capped(&mut self, reward_pi: &[f64], tolerance: f64, max_iterations: usize) -> Result<Certified> {
+        let n = self.mdp.n_states();
+        check_length("per-state rewards", reward_pi.len(), n)?;
+        self.solve(Side::Values, reward_pi, vec![0.0; n], tolerance, Some(max_iterations))
+    }
+
+    /// Solves one system to `tolerance`; after `cap` inner iterations if given (then
+    /// without a fallback), else after [`ITERATIVE_MAX_ITERATIONS`] and the sparse LU.
+    fn solve(
+        &mut self,
+        side: Side,
+        b: &[f64],
+        mut x: Vec<f64>,
+        tolerance: f64,
+        cap: Option<usize>,
+    ) -> Result<Certified> {
         if !(tolerance.is_finite() && tolerance >= 0.0) {
             return Err(MdpError::Parameter {
                 name: "tolerance",
@@ -370,15 +391,16 @@ impl<'m> IterativeEvaluator<'m> {
         // GMRES works in the 2-norm; aim at the 2-norm that the certificate's norm would
         // have with the current ratio of norms, and tighten after a miss.
         let mut ratio = norm2(&r) / residual.max(f64::MIN_POSITIVE);
-        while residual > target && iterations < ITERATIVE_MAX_ITERATIONS {
+        let limit = cap.unwrap_or(ITERATIVE_MAX_ITERATIONS);
+        while residual > target && iterations < limit {
             let target2 = 0.5 * target * ratio;
-            iterations += self.numeric.gmres(h, 0, side, b, &mut x, target2, ITERATIVE_MAX_ITERATIONS - iterations);
+            iterations += self.numeric.gmres(h, 0, side, b, &mut x, target2, limit - iterations);
             self.numeric.residual0(h, side, b, &x, &mut r);
             residual = norm(&r);
             ratio = (norm2(&r) / residual.max(f64::MIN_POSITIVE)).min(ratio * 0.5);
         }
         let mut exact_fallback = false;
-        if residual > target {
+        if residual > target && cap.is_none() {
             let evaluator = Evaluator::new(self.mdp)?;
             let system = evaluator.factorize(&policy)?;
             x = system.solve(b, side == Side::Values);
@@ -525,6 +547,34 @@ mod tests {
         let again = a.visitation(1e-9, None).unwrap();
         assert_eq!(first.solution, again.solution);
         assert_eq!(first.iterations, again.iterations);
+    }
+
+    /// A capped values solve stops at its cap without the LU, its bound holds against
+    /// the LU's values, and, given room, it is the certified solve.
+    #[test]
+    fn capped_values_solves_stop_at_the_cap() {
+        let mdp = grid(40, 0.3, 0.999);
+        let policy = random_policy(&mdp, 1, false);
+        let lu = Evaluator::new(&mdp).unwrap();
+        let exact = lu.factorize(&policy).unwrap();
+        let mut iterative = IterativeEvaluator::new(&mdp);
+        iterative.set_policy(&policy).unwrap();
+        let reward: Vec<f64> = (0..mdp.n_states()).map(|s| ((s * 37) % 11) as f64 / 10.0 - 0.5).collect();
+        let full = iterative.values_for(&reward, 1e-12, None).unwrap();
+        assert!(!full.exact_fallback && full.iterations > 2, "{} iterations", full.iterations);
+
+        let capped = iterative.values_capped(&reward, 1e-12, 2).unwrap();
+        assert_eq!(capped.iterations, 2);
+        assert!(!capped.exact_fallback);
+        assert!(capped.residual > 1e-12 * 0.5, "two iterations should not reach the tolerance");
+        let v_lu = exact.values_for(&reward);
+        let error = v_lu.iter().zip(&capped.solution).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(error <= capped.error_bound * (1.0 + 1e-9), "values off by {error}, bound {}", capped.error_bound);
+        assert!(error > 1e-9, "two iterations should leave an error, got {error}");
+
+        let roomy = iterative.values_capped(&reward, 1e-12, ITERATIVE_MAX_ITERATIONS).unwrap();
+        assert_eq!(roomy.iterations, full.iterations);
+        assert_eq!(roomy.solution, full.solution);
     }
 
     #[test]

@@ -10,8 +10,11 @@
 //! piecewise-constant `Q` is a sum over blocks), the coarsest level factorised densely.
 //! Since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems.
 //!
-//! A V-cycle (one forward Gauss-Seidel sweep, coarse correction, one backward sweep)
-//! preconditions restarted GMRES; the caller certifies the answer from its true residual.
+//! A W-cycle preconditions restarted flexible GMRES: on each level, [`SWEEPS`]
+//! Gauss-Seidel sweeps in alternating directions, the coarse correction, [`SWEEPS`]
+//! more; each coarse problem is solved by [`COARSE_CYCLES`] cycles of the level below
+//! (exactly, by a dense LU, at the coarsest). The caller certifies the answer from its
+//! true residual.
 
 use crate::{Policy, TabularMdp};
 
@@ -36,14 +39,17 @@ const MAX_LEVELS: usize = 16;
 const RESTART: usize = 16;
 /// Gauss-Seidel sweeps before and after each coarse correction (alternating directions).
 const SWEEPS: usize = 2;
-/// Scaling of the coarse correction. Piecewise-constant prolongation undershoots smooth
-/// errors; measured on the 128 x 128 gridworld, 1.5 saved about 15% of the iterations.
-///
-/// Not a W-cycle: solving each coarse problem by two cycles cut the gridworld's GMRES
-/// iterations (24 -> 19 per visitation of the IRL loop at 128 x 128, about 40 -> 26 at
-/// 1024 x 1024, whose run took 157 s instead of about 190 s), but on the highway MDP
-/// some solves then ran into the 600 iterations of the LU fallback and Table 1 took 313
-/// s instead of 86 s (docs/performance.md).
+/// Cycles of the level below that solve each coarse problem: 2, a W-cycle. With one (a
+/// V-cycle) the iterations grew with the number of levels: the IRL loop's visitations
+/// took 24 GMRES iterations at 128 x 128 and about 40 at 1024 x 1024, against 19 and 26
+/// with two, for a cycle that costs about 1.3x as much (the levels shrink about 4.5x
+/// each; docs/performance.md).
+const COARSE_CYCLES: usize = 2;
+/// Scaling of the finest level's coarse correction. Piecewise-constant prolongation
+/// undershoots smooth errors; measured on the 128 x 128 gridworld, 1.5 saved about 15%
+/// of the iterations. Only on the finest level: with 1.5 on every level of the W-cycle,
+/// some solves on the highway MDP (nearly deterministic, cyclic dynamics) ran into the
+/// 600 iterations of the LU fallback, and Table 1 took 313 s instead of 86 s.
 const OVER_CORRECTION: f64 = 1.5;
 
 /// A compressed sparse row pattern with the position of each diagonal entry.
@@ -484,7 +490,7 @@ impl Numeric {
         x[mid..].copy_from_slice(&shadow[mid..]);
     }
 
-    /// `x = K b`, one V-cycle from zero, at level 0. Uses the work space of levels >= 1.
+    /// `x = K b`, one W-cycle from zero, at level 0. Uses the work space of levels >= 1.
     fn precondition(&mut self, h: &Hierarchy, level: usize, side: Side, b: &[f64], x: &mut [f64]) {
         let mut work = std::mem::take(&mut self.work);
         x.iter_mut().for_each(|v| *v = 0.0);
@@ -521,9 +527,14 @@ impl Numeric {
         }
         let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
         cx.iter_mut().for_each(|v| *v = 0.0);
-        self.cycle(h, l + 1, side, &cb, &mut cx, below);
+        // The coarsest level is solved (or smoothed) by one call.
+        let cycles = if l + 1 == last { 1 } else { COARSE_CYCLES };
+        for _ in 0..cycles {
+            self.cycle(h, l + 1, side, &cb, &mut cx, below);
+        }
         let agg = &h.levels[l].agg;
-        update_rows(x, |i, xi| *xi += OVER_CORRECTION * cx[agg[i] as usize]);
+        let scale = if l == 0 { OVER_CORRECTION } else { 1.0 };
+        update_rows(x, |i, xi| *xi += scale * cx[agg[i] as usize]);
         below[0].x = cx;
         below[0].b = cb;
         for sweep in 0..SWEEPS {
@@ -536,13 +547,17 @@ impl Numeric {
         self.residual(h, 0, side, b, x, out);
     }
 
-    /// Restarted GMRES on `M x = b`, right-preconditioned by the V-cycle, from `x`; stops
-    /// when the (recurrence) 2-norm of the residual is at most `target` or after
+    /// Restarted GMRES on `M x = b`, right-preconditioned by the W-cycle `K`, from `x`;
+    /// stops when the (recurrence) 2-norm of the residual is at most `target` or after
     /// `max_iterations` inner iterations. Returns the inner iterations done.
     ///
-    /// The Krylov basis lives in `self.krylov`, allocated on first use and kept: a fresh
-    /// allocation of `RESTART + 3` vectors per call made the page faults of large MDPs
-    /// show in profiles.
+    /// Flexible GMRES: the preconditioned vectors `K v_j` are kept, so the update `x +=
+    /// sum_j y_j K v_j` costs no further cycle. `K` is the same linear map throughout
+    /// (the cycle starts from zero and its sweeps are fixed), so these are GMRES's
+    /// iterates; keeping them saves one cycle per restart and at the end of each solve.
+    ///
+    /// The Krylov vectors live in `self.krylov`, allocated on first use and kept: a
+    /// fresh allocation per call made the page faults of large MDPs show in profiles.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn gmres(
         &mut self,
@@ -557,8 +572,8 @@ impl Numeric {
         let n = b.len();
         let m = RESTART;
         let mut krylov = std::mem::take(&mut self.krylov);
-        krylov.ensure(m + 2, n);
-        let Krylov { basis, z, w, .. } = &mut krylov;
+        krylov.ensure(m, n);
+        let Krylov { basis, preconditioned, w } = &mut krylov;
         let mut done = 0;
         let mut hess = vec![[0.0; RESTART]; m + 1];
         let (mut cs, mut sn) = ([0.0; RESTART], [0.0; RESTART]);
@@ -576,8 +591,8 @@ impl Numeric {
             g[0] = beta;
             let mut k = 0;
             while k < m && done < max_iterations {
-                self.precondition(h, level, side, &basis[k], z);
-                self.apply(h, level, side, z, w);
+                self.precondition(h, level, side, &basis[k], &mut preconditioned[k]);
+                self.apply(h, level, side, &preconditioned[k], w);
                 for (j, v) in basis[..=k].iter().enumerate() {
                     let hj = dot(w, v);
                     hess[j][k] = hj;
@@ -606,19 +621,14 @@ impl Numeric {
                 let w = &*w;
                 update_rows(&mut basis[k], |i, v| *v = w[i] / hk);
             }
-            // y = H^{-1} g, x += K (V y).
+            // y = H^{-1} g, x += sum_j y_j K v_j.
             let mut y = g;
             for i in (0..k).rev() {
                 let s: f64 = (i + 1..k).map(|j| hess[i][j] * y[j]).sum();
                 y[i] = if hess[i][i] == 0.0 { 0.0 } else { (y[i] - s) / hess[i][i] };
             }
-            let (vectors, u) = basis.split_at_mut(m + 1);
-            let u = &mut u[0];
-            let vectors = &vectors[..k];
-            update_rows(u, |i, ui| *ui = vectors.iter().zip(&y).map(|(v, yj)| yj * v[i]).sum());
-            self.precondition(h, level, side, u, z);
-            let z = &*z;
-            update_rows(x, |i, xi| *xi += z[i]);
+            let vectors = &preconditioned[..k];
+            update_rows(x, |i, xi| *xi += vectors.iter().zip(&y).map(|(z, yj)| yj * z[i]).sum::<f64>());
             if g[k].abs() <= target {
                 break;
             }
@@ -628,21 +638,21 @@ impl Numeric {
     }
 }
 
-/// The work space of [`Numeric::gmres`]: `RESTART + 1` basis vectors and one for the
-/// update (all in `basis`), and the preconditioned and multiplied vectors.
+/// The work space of [`Numeric::gmres`]: `RESTART + 1` basis vectors `v_j`, their
+/// `RESTART` preconditioned images `K v_j`, and the multiplied vector.
 #[derive(Debug, Clone, Default)]
 struct Krylov {
     basis: Vec<Vec<f64>>,
-    z: Vec<f64>,
+    preconditioned: Vec<Vec<f64>>,
     w: Vec<f64>,
 }
 
 impl Krylov {
-    /// Makes room for `vectors` basis vectors (plus `z` and `w`) of length `n`.
-    fn ensure(&mut self, vectors: usize, n: usize) {
-        if self.z.len() != n || self.basis.len() != vectors {
-            self.basis = vec![vec![0.0; n]; vectors];
-            self.z = vec![0.0; n];
+    /// Makes room for the vectors of a restart length `m` and length `n`.
+    fn ensure(&mut self, m: usize, n: usize) {
+        if self.w.len() != n || self.basis.len() != m + 1 {
+            self.basis = vec![vec![0.0; n]; m + 1];
+            self.preconditioned = vec![vec![0.0; n]; m];
             self.w = vec![0.0; n];
         }
     }

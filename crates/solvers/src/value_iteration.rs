@@ -94,7 +94,7 @@ impl ValueIteration {
                     // the slow components (whole regions whose values are too low) at once.
                     next.iter_mut().zip(&values).for_each(|(r, v)| *r -= v);
                     evaluator.set_policy(&Policy::deterministic(actions.clone(), mdp.n_actions())?)?;
-                    let step = evaluator.values_for(&next, CORRECTION_TOLERANCE, None)?;
+                    let step = evaluator.values_capped(&next, CORRECTION_TOLERANCE, CORRECTION_MAX_ITERATIONS)?;
                     values.iter_mut().zip(&step.solution).for_each(|(v, e)| *v += e);
                     check = false;
                     since_check = 0;
@@ -127,6 +127,10 @@ impl ValueIteration {
 const CORRECTION_TOLERANCE: f64 = 1e-2;
 /// Sweeps between two Newton steps of an accelerated run.
 const CORRECTION_EVERY: usize = 16;
+/// Most GMRES iterations of one Newton step; it is not certified (the stopping rule
+/// certifies the plan) and stops there. On the gridworld the steps take about 6; on the
+/// highway MDP a few took hundreds, and were better cut short (docs/performance.md).
+const CORRECTION_MAX_ITERATIONS: usize = 15;
 
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
 pub const ACCELERATION_MIN_STATES: usize = 4096;
