@@ -661,7 +661,11 @@ impl Krylov {
 /// Vectors of at least this many entries are swept, multiplied and combined as two
 /// halves on two rayon tasks (below it the tasks cost more than they save). The halves
 /// depend only on the length, so the numbers do not depend on the number of threads.
-pub(crate) const SPLIT_MIN: usize = 1 << 18;
+/// 2^17 rather than value iteration's 2^18 states: the W-cycle visits level 1 twice per
+/// cycle, and at 1024 x 1024 (level 1 of about 200,000 nodes) splitting it took the
+/// issue's million-state run from 156 s to 146 s; at 2^15 and 2^16 the 256 x 256 runs
+/// were slower.
+pub(crate) const SPLIT_MIN: usize = 1 << 17;
 
 /// `out[i] = f(i)` for every `i`, on two halves when `out` is long.
 fn fill_rows(out: &mut [f64], f: impl Fn(usize) -> f64 + Sync) {
@@ -737,7 +741,17 @@ fn row_dot(idx: &[u32], val: &[f64], x: &[f64]) -> f64 {
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len();
     if n < SPLIT_MIN {
-        return a.iter().zip(b).map(|(x, y)| x * y).sum();
+        // Eight partial sums, so that the additions do not wait on each other and
+        // vectorise; one running sum was latency-bound (about 4 cycles per entry).
+        let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+        let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+        let mut acc = [0.0; 8];
+        for (x, y) in ca.zip(cb) {
+            for k in 0..8 {
+                acc[k] += x[k] * y[k];
+            }
+        }
+        return acc.iter().sum::<f64>() + tail;
     }
     let (x, y) = rayon::join(|| dot(&a[..n / 2], &b[..n / 2]), || dot(&a[n / 2..], &b[n / 2..]));
     x + y
