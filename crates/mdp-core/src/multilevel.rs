@@ -741,17 +741,7 @@ fn row_dot(idx: &[u32], val: &[f64], x: &[f64]) -> f64 {
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len();
     if n < SPLIT_MIN {
-        // Eight partial sums, so that the additions do not wait on each other and
-        // vectorise; one running sum was latency-bound (about 4 cycles per entry).
-        let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-        let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
-        let mut acc = [0.0; 8];
-        for (x, y) in ca.zip(cb) {
-            for k in 0..8 {
-                acc[k] += x[k] * y[k];
-            }
-        }
-        return acc.iter().sum::<f64>() + tail;
+        return a.iter().zip(b).map(|(x, y)| x * y).sum();
     }
     let (x, y) = rayon::join(|| dot(&a[..n / 2], &b[..n / 2]), || dot(&a[n / 2..], &b[n / 2..]));
     x + y
