@@ -566,7 +566,8 @@ mod tests {
         let capped = iterative.values_capped(&reward, 1e-12, 2).unwrap();
         assert_eq!(capped.iterations, 2);
         assert!(!capped.exact_fallback);
-        assert!(capped.residual > 1e-12 * 0.5, "two iterations should not reach the tolerance");
+        let scale = reward.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+        assert!(capped.residual > 1e-12 * scale, "two iterations should not reach the tolerance");
         let v_lu = exact.values_for(&reward);
         let error = v_lu.iter().zip(&capped.solution).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(error <= capped.error_bound * (1.0 + 1e-9), "values off by {error}, bound {}", capped.error_bound);

@@ -42,8 +42,8 @@ const SWEEPS: usize = 2;
 /// Cycles of the level below that solve each coarse problem: 2, a W-cycle. With one (a
 /// V-cycle) the iterations grew with the number of levels: the IRL loop's visitations
 /// took 24 GMRES iterations at 128 x 128 and about 40 at 1024 x 1024, against 19 and 26
-/// with two, for a cycle that costs about 1.3x as much (the levels shrink about 4.5x
-/// each; docs/performance.md).
+/// with two (over-correcting every level; 18 at 128 x 128 as below), for a cycle that
+/// costs about 1.3x as much (the levels shrink about 4.5x each; docs/performance.md).
 const COARSE_CYCLES: usize = 2;
 /// Scaling of the finest level's coarse correction. Piecewise-constant prolongation
 /// undershoots smooth errors; measured on the 128 x 128 gridworld, 1.5 saved about 15%
