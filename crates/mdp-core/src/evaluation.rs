@@ -259,7 +259,8 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 /// `||rho||_inf <= tolerance ||r_pi||_inf` (so `||v - v*||_inf <= tolerance
 /// ||r_pi||_inf / (1 - gamma)`, relative to the largest possible value). If
 /// [`ITERATIVE_MAX_ITERATIONS`] inner iterations are not enough, the system is solved by
-/// the sparse LU of [`Evaluator`] instead, and the bound is that of its residual.
+/// the sparse LU of [`Evaluator`] instead, and the bound is that of its residual
+/// ([`IterativeEvaluator::values_capped`] alone stops at its own cap instead).
 ///
 /// Everything runs on the calling thread, in a fixed order: the same inputs give the
 /// same numbers.
