@@ -128,8 +128,9 @@ const CORRECTION_TOLERANCE: f64 = 1e-2;
 /// Sweeps between two Newton steps of an accelerated run.
 const CORRECTION_EVERY: usize = 16;
 /// Most GMRES iterations of one Newton step; it is not certified (the stopping rule
-/// certifies the plan) and stops there. On the gridworld the steps take about 6; on the
-/// highway MDP a few took hundreds, and were better cut short (docs/performance.md).
+/// certifies the plan) and stops there. On the 128 x 128 gridworld the steps take about
+/// 4 (with the W-cycle); on the highway MDP a few took hundreds, and were better cut
+/// short (docs/performance.md).
 const CORRECTION_MAX_ITERATIONS: usize = 15;
 
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
