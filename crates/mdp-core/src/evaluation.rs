@@ -7,7 +7,7 @@ use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use crate::features::dot;
-use crate::multilevel::{Hierarchy, Numeric, Side};
+use crate::multilevel::{Hierarchy, Numeric, SPLIT_MIN, Side};
 use crate::{Features, MdpError, Mixture, Policy, Result, Reward, TabularMdp};
 
 /// Exact evaluation of the policies of one MDP.
@@ -358,7 +358,22 @@ impl<'m> IterativeEvaluator<'m> {
 
     /// Solves one system to `tolerance`; after `cap` inner iterations if given (then
     /// without a fallback), else after [`ITERATIVE_MAX_ITERATIONS`] and the sparse LU.
-    fn solve(
+    ///
+    /// A system large enough for the two-half rayon tasks (see [`SPLIT_MIN`]) is solved
+    /// on a thread of rayon's pool, so that each split is a cheap join within the pool
+    /// rather than a job injected from outside and waited for (with value iteration's
+    /// sweeps moved likewise, the 30 projection iterations of the 512 x 512 gridworld
+    /// took 27.6 s instead of 31.8 s, and those of the million-state run 136 s instead of
+    /// 151 s; docs/performance.md). The numbers are the same, only the threads differ.
+    fn solve(&mut self, side: Side, b: &[f64], x: Vec<f64>, tolerance: f64, cap: Option<usize>) -> Result<Certified> {
+        if b.len() >= SPLIT_MIN && rayon::current_thread_index().is_none() {
+            return rayon::scope(|_| self.solve_here(side, b, x, tolerance, cap));
+        }
+        self.solve_here(side, b, x, tolerance, cap)
+    }
+
+    /// [`IterativeEvaluator::solve`] on the calling thread.
+    fn solve_here(
         &mut self,
         side: Side,
         b: &[f64],

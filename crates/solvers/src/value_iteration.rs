@@ -50,6 +50,9 @@ impl ValueIteration {
         warm: Option<&[f64]>,
         mut accelerator: Option<&mut IterativeEvaluator<'_>>,
     ) -> Result<Plan> {
+        if mdp.n_states() >= POOL_MIN_STATES && rayon::current_thread_index().is_none() {
+            return rayon::scope(|_| self.solve(mdp, kernel, scale, warm, accelerator));
+        }
         let (n, gamma) = (mdp.n_states(), mdp.gamma());
         let target = self.tolerance * scale / (1.0 - gamma);
         // The stopping rule is `weight * span(T V - V) <= target`, with the larger of the
@@ -135,6 +138,13 @@ const CORRECTION_MAX_ITERATIONS: usize = 15;
 
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
 pub const ACCELERATION_MIN_STATES: usize = 4096;
+
+/// MDPs of at least this many states are solved on a thread of rayon's pool (where the
+/// multigrid of the Newton steps starts splitting its levels, below
+/// [`SPLIT_MIN_STATES`]): the two-half tasks of the sweeps and of the multigrid are
+/// then cheap joins within the pool, not jobs injected from outside and waited for. The
+/// numbers are the same, only the threads differ.
+const POOL_MIN_STATES: usize = 1 << 17;
 
 /// Chains of updates interleaved by [`sweep`].
 const LANES: usize = 2;

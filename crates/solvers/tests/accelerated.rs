@@ -92,29 +92,31 @@ fn the_default_preparation_forwards_to_plan() {
 #[test]
 fn split_sweeps_give_the_same_numbers_on_one_thread_and_two() {
     // From 2^18 states, the sweeps of value iteration and of the multigrid run as two
-    // blocks on rayon tasks: the numbers must not depend on the number of threads, and
-    // the plan must still meet its certificate (checked by an independent backup).
+    // blocks on rayon tasks: the numbers must not depend on the number of threads, nor
+    // on whether the caller is already on a rayon pool (from outside, the solves move
+    // onto the global pool themselves), and the plan must still meet its certificate
+    // (checked by an independent backup).
     let config = GridworldConfig { size: 512, macrocell: 64, ..GridworldConfig::default() };
     let world = Gridworld::new(&config, 3).unwrap();
     let mdp = world.mdp();
     assert!(mdp.n_states() >= solvers::SPLIT_MIN_STATES);
     let reward = world.features().reward(world.true_weights()).unwrap();
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| {
-            let plan = ValueIteration::default().plan(mdp, &reward, None).unwrap();
-            let mut evaluator = mdp_core::IterativeEvaluator::new(mdp);
-            evaluator.set_policy(&plan.policy).unwrap();
-            let d = evaluator.visitation(1e-10, None).unwrap();
-            (plan, d)
-        })
+    let solve = || {
+        let plan = ValueIteration::default().plan(mdp, &reward, None).unwrap();
+        let mut evaluator = mdp_core::IterativeEvaluator::new(mdp);
+        evaluator.set_policy(&plan.policy).unwrap();
+        let d = evaluator.visitation(1e-10, None).unwrap();
+        (plan, d)
     };
+    let run = |threads: usize| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(solve);
     let (one, d_one) = run(1);
-    let (two, d_two) = run(2);
-    assert_eq!(one.values, two.values);
-    assert_eq!(one.policy, two.policy);
-    assert_eq!(d_one.solution, d_two.solution);
-    assert_eq!(d_one.iterations, d_two.iterations);
+    assert!(rayon::current_thread_index().is_none(), "the test's own thread is not on a pool");
+    for (other, d_other) in [run(2), solve()] {
+        assert_eq!(one.values, other.values);
+        assert_eq!(one.policy, other.policy);
+        assert_eq!(d_one.solution, d_other.solution);
+        assert_eq!(d_one.iterations, d_other.iterations);
+    }
     let scale = reward.max_abs() / (1.0 - mdp.gamma());
     assert!(one.suboptimality <= 1e-6 * scale);
     let backup = solvers::bellman_backup(mdp, &reward, &one.values).unwrap();
