@@ -391,6 +391,7 @@ impl<'m> IterativeEvaluator<'m> {
         let Some(policy) = self.policy.clone() else {
             return Err(MdpError::NoData("policy of the iterative evaluator (call set_policy first)"));
         };
+        self.numeric.prepare(&self.hierarchy, side);
         let (h, gamma) = (&self.hierarchy, self.mdp.gamma());
         let norm = |r: &[f64]| match side {
             Side::Visitation => r.iter().map(|v| v.abs()).sum::<f64>(),
@@ -563,6 +564,28 @@ mod tests {
         let again = a.visitation(1e-9, None).unwrap();
         assert_eq!(first.solution, again.solution);
         assert_eq!(first.iterations, again.iterations);
+    }
+
+    /// The transposed matrices of the visitation are filled in lazily, once per policy:
+    /// a visitation solve must use the policy set last, whatever was solved before.
+    #[test]
+    fn a_visitation_uses_the_policy_set_last() {
+        let mdp = grid(30, 0.3, 0.99);
+        let (p1, p2) = (random_policy(&mdp, 1, false), random_policy(&mdp, 2, true));
+        let reward: Vec<f64> = (0..mdp.n_states()).map(|s| ((s * 37) % 11) as f64 / 10.0 - 0.5).collect();
+        let mut fresh = IterativeEvaluator::new(&mdp);
+        fresh.set_policy(&p2).unwrap();
+        let expected = fresh.visitation(1e-10, None).unwrap();
+        let mut used = IterativeEvaluator::new(&mdp);
+        used.set_policy(&p1).unwrap();
+        used.visitation(1e-10, None).unwrap();
+        used.set_policy(&p2).unwrap();
+        used.values_for(&reward, 1e-10, None).unwrap();
+        let got = used.visitation(1e-10, None).unwrap();
+        assert_eq!(got.solution, expected.solution);
+        let d_lu = Evaluator::new(&mdp).unwrap().factorize(&p2).unwrap().visitation();
+        let error: f64 = got.solution.iter().zip(&d_lu).map(|(a, b)| (a - b).abs()).sum();
+        assert!(error <= got.error_bound + 1e-12 / (1.0 - mdp.gamma()), "off the LU by {error}");
     }
 
     /// A capped values solve stops at its cap without the LU, its bound holds against

@@ -98,8 +98,8 @@ impl Pattern {
 struct Level {
     a: Pattern,
     at: Pattern,
-    /// Slot in `at` of each entry of `a`.
-    to_t: Vec<u32>,
+    /// Slot in `a` of each entry of `at` (so the transpose is a gather).
+    from_t: Vec<u32>,
     /// Aggregate (node of the next level) of each node; empty at the coarsest level.
     agg: Vec<u32>,
     /// Slot in the next level's `a` of each entry of `a`.
@@ -109,7 +109,11 @@ struct Level {
 impl Level {
     fn new(a: Pattern) -> Self {
         let (at, to_t) = a.transpose();
-        Self { a, at, to_t, agg: Vec::new(), to_coarse: Vec::new() }
+        let mut from_t = vec![0u32; to_t.len()];
+        for (k, &slot) in to_t.iter().enumerate() {
+            from_t[slot as usize] = k as u32;
+        }
+        Self { a, at, from_t, agg: Vec::new(), to_coarse: Vec::new() }
     }
 
     fn n(&self) -> usize {
@@ -347,7 +351,11 @@ impl DenseLu {
 #[derive(Debug, Clone)]
 pub(crate) struct Numeric {
     a: Vec<Vec<f64>>,
+    /// The transposes of `a`, filled in only when a visitation solve needs them (the
+    /// values solves of value iteration's Newton steps do not).
     at: Vec<Vec<f64>>,
+    /// Whether `at` holds the transposes of the current `a`.
+    transposed: bool,
     inv_diag: Vec<Vec<f64>>,
     lu: Option<DenseLu>,
     work: Vec<Work>,
@@ -369,6 +377,7 @@ impl Numeric {
         Self {
             a: h.levels.iter().map(|l| vec![0.0; nnz(l)]).collect(),
             at: h.levels.iter().map(|l| vec![0.0; nnz(l)]).collect(),
+            transposed: false,
             inv_diag: h.levels.iter().map(|l| vec![0.0; l.n()]).collect(),
             lu: None,
             work: h
@@ -380,22 +389,35 @@ impl Numeric {
         }
     }
 
-    /// Fills in `A = I - gamma P_pi` for `policy` on every level.
+    /// Fills in `A = I - gamma P_pi` for `policy` on every level (its transposes are
+    /// left to [`Numeric::prepare`]).
     pub(crate) fn assemble(&mut self, h: &Hierarchy, mdp: &TabularMdp, policy: &Policy) {
         let gamma = h.gamma;
         let level0 = &h.levels[0];
-        let a0 = &mut self.a[0];
-        a0.iter_mut().for_each(|v| *v = 0.0);
-        for s in 0..level0.n() {
-            a0[level0.a.diag[s]] = 1.0;
-            let block = mdp.block(s);
-            let slots = &h.slots[h.starts[s]..h.starts[s + 1]];
-            policy.for_each_action(s, |action, pa| {
-                let g = gamma * pa;
-                for (&slot, &p) in slots.iter().zip(block.row(action)) {
-                    a0[slot as usize] -= g * p;
-                }
-            });
+        // Row `s` of level 0 from its state's block; rows in two halves on two rayon
+        // tasks from SPLIT_MIN states (each entry is computed the same way either way).
+        let fill = |rows: std::ops::Range<usize>, out: &mut [f64]| {
+            let offset = level0.a.ptr[rows.start];
+            out.fill(0.0);
+            for s in rows {
+                out[level0.a.diag[s] - offset] = 1.0;
+                let block = mdp.block(s);
+                let slots = &h.slots[h.starts[s]..h.starts[s + 1]];
+                policy.for_each_action(s, |action, pa| {
+                    let g = gamma * pa;
+                    for (&slot, &p) in slots.iter().zip(block.row(action)) {
+                        out[slot as usize - offset] -= g * p;
+                    }
+                });
+            }
+        };
+        let (n0, a0) = (level0.n(), &mut self.a[0]);
+        if n0 < SPLIT_MIN {
+            fill(0..n0, a0);
+        } else {
+            let mid = n0 / 2;
+            let (first, second) = a0.split_at_mut(level0.a.ptr[mid]);
+            rayon::join(|| fill(0..mid, first), || fill(mid..n0, second));
         }
         for l in 0..h.levels.len() {
             let level = &h.levels[l];
@@ -407,10 +429,7 @@ impl Numeric {
                     c[slot as usize] += v;
                 }
             }
-            let (a, at) = (&self.a[l], &mut self.at[l]);
-            for (&slot, &v) in level.to_t.iter().zip(a) {
-                at[slot as usize] = v;
-            }
+            let a = &self.a[l];
             for (d, &k) in self.inv_diag[l].iter_mut().zip(&level.a.diag) {
                 *d = 1.0 / a[k];
             }
@@ -427,6 +446,23 @@ impl Numeric {
             }
             DenseLu::new(n, dense)
         });
+        self.transposed = false;
+    }
+
+    /// Makes the matrices of `side` ready: for the visitation, copies each level's `A`
+    /// into its transpose, once per policy. A values solve needs nothing, so the policies
+    /// of value iteration's Newton steps (most of those an IRL iteration assembles) skip
+    /// the copy: at 1024 x 1024 an assembly took about 36 ms instead of 69 ms with this
+    /// and the two-half fill of level 0, and a visitation's copy about 11 ms.
+    pub(crate) fn prepare(&mut self, h: &Hierarchy, side: Side) {
+        if side == Side::Values || self.transposed {
+            return;
+        }
+        for ((level, a), at) in h.levels.iter().zip(&self.a).zip(&mut self.at) {
+            let from = &level.from_t;
+            update_rows(at, |j, v| *v = a[from[j] as usize]);
+        }
+        self.transposed = true;
     }
 
     /// `out = b - M x` at level `l`.
@@ -448,6 +484,7 @@ impl Numeric {
     }
 
     fn matrix<'a>(&'a self, h: &'a Hierarchy, l: usize, side: Side) -> (&'a Pattern, &'a [f64]) {
+        debug_assert!(side == Side::Values || self.transposed, "prepare the visitation's matrices first");
         match side {
             Side::Values => (&h.levels[l].a, &self.a[l]),
             Side::Visitation => (&h.levels[l].at, &self.at[l]),
