@@ -699,7 +699,7 @@ impl Krylov {
 /// halves on two rayon tasks (below it the tasks cost more than they save). The halves
 /// depend only on the length, so the numbers do not depend on the number of threads.
 /// 2^17 rather than value iteration's 2^18 states: the W-cycle visits level 1 twice per
-/// cycle, and at 1024 x 1024 (level 1 of about 200,000 nodes) splitting it took the
+/// cycle, and at 1024 x 1024 (level 1 of 175,104 nodes) splitting it took the
 /// issue's million-state run from 156 s to 146 s; at 2^15 and 2^16 the 256 x 256 runs
 /// were slower.
 pub(crate) const SPLIT_MIN: usize = 1 << 17;
