@@ -102,8 +102,44 @@ struct Level {
     from_t: Vec<u32>,
     /// Aggregate (node of the next level) of each node; empty at the coarsest level.
     agg: Vec<u32>,
-    /// Slot in the next level's `a` of each entry of `a`.
-    to_coarse: Vec<u32>,
+    /// The nodes of each aggregate: the restriction of a vector to the next level.
+    restrict: Gather,
+    /// The entries of `a` that add up to each entry of the next level's `a`.
+    coarsen: Gather,
+}
+
+/// For each target, its sources in increasing order: a scatter-add `out[to[k]] += x[k]`
+/// (in increasing `k`) written as a gather, which gives the same sums, to the bit, and
+/// splits into two halves of the targets on two rayon tasks from [`SPLIT_MIN`] targets.
+#[derive(Debug, Clone, Default)]
+struct Gather {
+    ptr: Vec<usize>,
+    idx: Vec<u32>,
+}
+
+impl Gather {
+    /// The gather of the scatter `out[to[k]] += x[k]` into `n_targets` targets.
+    fn new(to: &[u32], n_targets: usize) -> Self {
+        let mut ptr = vec![0usize; n_targets + 1];
+        for &t in to {
+            ptr[t as usize + 1] += 1;
+        }
+        for t in 0..n_targets {
+            ptr[t + 1] += ptr[t];
+        }
+        let mut next = ptr.clone();
+        let mut idx = vec![0u32; to.len()];
+        for (k, &t) in to.iter().enumerate() {
+            idx[next[t as usize]] = k as u32;
+            next[t as usize] += 1;
+        }
+        Self { ptr, idx }
+    }
+
+    /// `out[t] = sum of x[k] over the sources k of t`, in increasing `k` from `0.0`.
+    fn sum(&self, x: &[f64], out: &mut [f64]) {
+        fill_rows(out, |t| self.idx[self.ptr[t]..self.ptr[t + 1]].iter().fold(0.0, |acc, &k| acc + x[k as usize]));
+    }
 }
 
 impl Level {
@@ -113,7 +149,7 @@ impl Level {
         for (k, &slot) in to_t.iter().enumerate() {
             from_t[slot as usize] = k as u32;
         }
-        Self { a, at, from_t, agg: Vec::new(), to_coarse: Vec::new() }
+        Self { a, at, from_t, agg: Vec::new(), restrict: Gather::default(), coarsen: Gather::default() }
     }
 
     fn n(&self) -> usize {
@@ -169,8 +205,9 @@ impl Hierarchy {
                 break;
             }
             let (coarse, to_coarse) = galerkin_pattern(&fine.a, &agg, n_coarse);
+            fine.restrict = Gather::new(&agg, n_coarse);
+            fine.coarsen = Gather::new(&to_coarse, coarse.idx.len());
             fine.agg = agg;
-            fine.to_coarse = to_coarse;
             levels.push(Level::new(coarse));
         }
         Self { levels, slots, starts, gamma: mdp.gamma() }
@@ -423,11 +460,7 @@ impl Numeric {
             let level = &h.levels[l];
             if l > 0 {
                 let (fine, coarse) = self.a.split_at_mut(l);
-                let c = &mut coarse[0];
-                c.iter_mut().for_each(|v| *v = 0.0);
-                for (&slot, &v) in h.levels[l - 1].to_coarse.iter().zip(&fine[l - 1]) {
-                    c[slot as usize] += v;
-                }
+                h.levels[l - 1].coarsen.sum(&fine[l - 1], &mut coarse[0]);
             }
             let a = &self.a[l];
             for (d, &k) in self.inv_diag[l].iter_mut().zip(&level.a.diag) {
@@ -558,10 +591,7 @@ impl Numeric {
         let r = &mut here[0].r;
         self.residual(h, l, side, b, x, r);
         let coarse = &mut below[0];
-        coarse.b.iter_mut().for_each(|v| *v = 0.0);
-        for (&g, &ri) in h.levels[l].agg.iter().zip(r.iter()) {
-            coarse.b[g as usize] += ri;
-        }
+        h.levels[l].restrict.sum(r, &mut coarse.b);
         let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
         cx.iter_mut().for_each(|v| *v = 0.0);
         // The coarsest level is solved (or smoothed) by one call.
@@ -786,4 +816,36 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 fn norm2(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The gather gives the scatter-add's sums to the bit, also on two halves of the
+    /// targets (from [`SPLIT_MIN`]) and for targets without sources.
+    #[test]
+    fn a_gather_sums_like_the_scatter() {
+        for (n_sources, n_targets) in [(1000, 37), (3 * SPLIT_MIN, SPLIT_MIN + 5)] {
+            // A fixed pseudo-random map and values of mixed signs and magnitudes.
+            let mut state = 0x9e37_79b9_7f4a_7c15u64;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            // Target 0 gets no source.
+            let to: Vec<u32> = (0..n_sources).map(|_| 1 + (next() % (n_targets as u64 - 1)) as u32).collect();
+            let x: Vec<f64> =
+                (0..n_sources).map(|_| (next() % 2001) as f64 / 7.0 - 142.0 + (next() % 3) as f64 * 1e-13).collect();
+            let mut scattered = vec![0.0; n_targets];
+            for (&t, &v) in to.iter().zip(&x) {
+                scattered[t as usize] += v;
+            }
+            let mut gathered = vec![f64::NAN; n_targets];
+            Gather::new(&to, n_targets).sum(&x, &mut gathered);
+            assert!(scattered.iter().zip(&gathered).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
 }
