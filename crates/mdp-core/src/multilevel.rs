@@ -204,8 +204,8 @@ impl Hierarchy {
             if n_coarse as f64 > MIN_RATIO * n as f64 {
                 break;
             }
-            let (coarse, to_coarse) = galerkin_pattern(&fine.a, &agg, n_coarse);
             fine.restrict = Gather::new(&agg, n_coarse);
+            let (coarse, to_coarse) = galerkin_pattern(&fine.a, &agg, &fine.restrict);
             fine.coarsen = Gather::new(&to_coarse, coarse.idx.len());
             fine.agg = agg;
             levels.push(Level::new(coarse));
@@ -261,23 +261,11 @@ fn aggregate(a: &Pattern, at: &Pattern) -> (Vec<u32>, usize) {
     (agg, count as usize)
 }
 
-/// The pattern of `Q^T A Q` and the slot of each entry of `a` in it.
-fn galerkin_pattern(a: &Pattern, agg: &[u32], n_coarse: usize) -> (Pattern, Vec<u32>) {
-    let n = a.n();
-    // Fine rows grouped by aggregate.
-    let mut start = vec![0usize; n_coarse + 1];
-    for &g in agg {
-        start[g as usize + 1] += 1;
-    }
-    for g in 0..n_coarse {
-        start[g + 1] += start[g];
-    }
-    let mut fill = start.clone();
-    let mut rows = vec![0u32; n];
-    for (i, &g) in agg.iter().enumerate() {
-        rows[fill[g as usize]] = i as u32;
-        fill[g as usize] += 1;
-    }
+/// The pattern of `Q^T A Q` and the slot of each entry of `a` in it, given the fine
+/// rows of each aggregate (`groups`, the restriction's gather).
+fn galerkin_pattern(a: &Pattern, agg: &[u32], groups: &Gather) -> (Pattern, Vec<u32>) {
+    let n_coarse = groups.ptr.len() - 1;
+    let (start, rows) = (&groups.ptr, &groups.idx);
     let mut ptr = Vec::with_capacity(n_coarse + 1);
     let mut idx: Vec<u32> = Vec::new();
     let mut diag = Vec::with_capacity(n_coarse);
