@@ -5,10 +5,11 @@
 //! pattern of `A` (row `s` holds `{s} U succ(s)`, whatever the policy), each coarser
 //! level aggregates the nodes of the one below by plain greedy aggregation of its graph,
 //! and its pattern is that of `Q^T A Q` for the piecewise-constant prolongation `Q`. Per
-//! policy only numbers are filled in: level 0 from the MDP, the coarse levels by
-//! scatter-adding the fine entries into precomputed slots (the Galerkin product of a
-//! piecewise-constant `Q` is a sum over blocks), the coarsest level factorised densely.
-//! Since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems.
+//! policy only numbers are filled in: level 0 from the MDP, each coarse entry as the
+//! sum of its precomputed fine entries (the Galerkin product of a piecewise-constant
+//! `Q` is a sum over blocks), the coarsest level factorised densely.
+//! Since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems; the transposed
+//! numbers are copied only when a visitation solve needs them.
 //!
 //! A W-cycle preconditions restarted flexible GMRES: on each level, [`SWEEPS`]
 //! Gauss-Seidel sweeps in alternating directions, the coarse correction, [`SWEEPS`]
