@@ -262,8 +262,10 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 /// the sparse LU of [`Evaluator`] instead, and the bound is that of its residual
 /// ([`IterativeEvaluator::values_capped`] alone stops at its own cap instead).
 ///
-/// Everything runs on the calling thread, in a fixed order: the same inputs give the
-/// same numbers.
+/// Everything runs in a fixed order: the same inputs give the same numbers, on one
+/// thread or more. Small systems are solved on the calling thread; from 2^17 states the
+/// levels are swept and combined as two fixed halves on rayon's pool (a solve called
+/// from outside the pool moves onto one of its threads).
 #[derive(Debug)]
 pub struct IterativeEvaluator<'m> {
     mdp: &'m TabularMdp,
@@ -388,7 +390,7 @@ impl<'m> IterativeEvaluator<'m> {
                 why: "expected a finite non-negative relative residual",
             });
         }
-        let Some(policy) = self.policy.clone() else {
+        let Some(policy) = self.policy.as_ref() else {
             return Err(MdpError::NoData("policy of the iterative evaluator (call set_policy first)"));
         };
         self.numeric.prepare(&self.hierarchy, side);
@@ -419,7 +421,7 @@ impl<'m> IterativeEvaluator<'m> {
         let mut exact_fallback = false;
         if residual > target && cap.is_none() {
             let evaluator = Evaluator::new(self.mdp)?;
-            let system = evaluator.factorize(&policy)?;
+            let system = evaluator.factorize(policy)?;
             x = system.solve(b, side == Side::Values);
             self.numeric.residual0(h, side, b, &x, &mut r);
             residual = norm(&r);
