@@ -540,19 +540,19 @@ impl Numeric {
         }
         let mid = n / 2;
         shadow.resize(n, 0.0);
-        copy_halves(shadow, x);
+        shadow.copy_from_slice(x);
         let other = &mut shadow[..];
         rayon::join(
             || sweep_rows(p, v, inv, b, x, 0, mid, forward),
             || sweep_rows(p, v, inv, b, other, mid, n, forward),
         );
-        copy_halves(&mut x[mid..], &shadow[mid..]);
+        x[mid..].copy_from_slice(&shadow[mid..]);
     }
 
     /// `x = K b`, one W-cycle from zero, at level 0. Uses the work space of levels >= 1.
     fn precondition(&mut self, h: &Hierarchy, level: usize, side: Side, b: &[f64], x: &mut [f64]) {
         let mut work = std::mem::take(&mut self.work);
-        update_rows(x, |_, v| *v = 0.0);
+        x.iter_mut().for_each(|v| *v = 0.0);
         self.cycle(h, level, side, b, x, &mut work[level..]);
         self.work = work;
     }
@@ -582,7 +582,7 @@ impl Numeric {
         let coarse = &mut below[0];
         h.levels[l].restrict.sum(r, &mut coarse.b);
         let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
-        update_rows(&mut cx, |_, v| *v = 0.0);
+        cx.iter_mut().for_each(|v| *v = 0.0);
         // The coarsest level is solved (or smoothed) by one call.
         let cycles = if l + 1 == last { 1 } else { COARSE_CYCLES };
         for _ in 0..cycles {
@@ -741,17 +741,6 @@ fn update_rows(x: &mut [f64], f: impl Fn(usize, &mut f64) + Sync) {
         || a.iter_mut().enumerate().for_each(|(i, xi)| f(i, xi)),
         || b.iter_mut().enumerate().for_each(|(i, xi)| f(i + n / 2, xi)),
     );
-}
-
-/// `dst.copy_from_slice(src)`, on two halves when long (as [`update_rows`]).
-fn copy_halves(dst: &mut [f64], src: &[f64]) {
-    let n = dst.len();
-    if n < SPLIT_MIN {
-        dst.copy_from_slice(src);
-        return;
-    }
-    let (first, second) = dst.split_at_mut(n / 2);
-    rayon::join(|| first.copy_from_slice(&src[..n / 2]), || second.copy_from_slice(&src[n / 2..]));
 }
 
 /// One Gauss-Seidel sweep over rows `start..end` (two interleaved halves: two chains of

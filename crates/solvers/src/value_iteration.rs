@@ -166,21 +166,12 @@ fn sweep<K: Kernel + Sync>(kernel: &K, values: &mut [f64], forward: bool, shadow
     }
     let mid = n / 2;
     shadow.resize(n, 0.0);
-    copy_halves(shadow, values);
+    shadow.copy_from_slice(values);
     let other = &mut shadow[..];
     let ((lo, hi), (lo2, hi2)) =
         rayon::join(|| sweep_states(kernel, values, 0, mid, forward), || sweep_states(kernel, other, mid, n, forward));
-    copy_halves(&mut values[mid..], &shadow[mid..]);
+    values[mid..].copy_from_slice(&shadow[mid..]);
     (lo.min(lo2), hi.max(hi2))
-}
-
-/// `dst.copy_from_slice(src)` as two halves on two rayon tasks. Serial, the split
-/// sweeps' copies (here and in the multigrid) were 6% of the busier thread's samples in
-/// a profile of the million-state run (docs/performance.md).
-fn copy_halves(dst: &mut [f64], src: &[f64]) {
-    let mid = dst.len() / 2;
-    let (first, second) = dst.split_at_mut(mid);
-    rayon::join(|| first.copy_from_slice(&src[..mid]), || second.copy_from_slice(&src[mid..]));
 }
 
 /// [`jacobi`], on two rayon tasks from [`SPLIT_MIN_STATES`] states on (the same numbers).
