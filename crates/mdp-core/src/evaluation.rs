@@ -240,9 +240,11 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 ///
 /// The same systems as [`Evaluator`], `(I - gamma P_pi^T) d = D` and
 /// `(I - gamma P_pi) v = r_pi`, solved by restarted GMRES preconditioned with an
-/// aggregation multigrid W-cycle (Gauss-Seidel smoothing; the aggregates and every
-/// level's sparsity pattern are built once per MDP in [`IterativeEvaluator::new`], only
-/// the numbers are filled in per policy). The work per solve is close to linear in the
+/// aggregation multigrid (Gauss-Seidel smoothing; the aggregates and every level's
+/// sparsity pattern are built once per MDP in [`IterativeEvaluator::new`], only the
+/// numbers are filled in per policy): plain aggregation and a W-cycle below 2^17
+/// states, smoothed aggregation (with candidates relaxed for each policy) and a V-cycle
+/// from there, where its set-up pays. The work per solve is close to linear in the
 /// number of transitions, where a sparse LU grows faster and needs much more memory.
 ///
 /// # What the answer guarantees
@@ -283,7 +285,7 @@ pub struct Certified {
     pub residual: f64,
     /// `residual / (1 - gamma)`: a bound on `||d - d*||_1` or `||v - v*||_inf`.
     pub error_bound: f64,
-    /// Inner GMRES iterations (each one W-cycle); 0 if the warm start was accepted as it was.
+    /// Inner GMRES iterations (each one multigrid cycle); 0 if the warm start was accepted as it was.
     pub iterations: usize,
     /// Whether the sparse LU had to be used.
     pub exact_fallback: bool,
@@ -529,6 +531,19 @@ mod tests {
         let levels = IterativeEvaluator::new(&grid(50, 0.3, 0.99)).level_sizes();
         assert!(levels.len() >= 3 && levels[0] == 2500, "{levels:?}");
         assert!(levels.windows(2).all(|w| w[1] < w[0]), "{levels:?}");
+    }
+
+    /// From 2^17 states the hierarchy is smoothed aggregation (and its sweeps split in
+    /// two halves): the same certificates against the LU.
+    #[test]
+    fn smoothed_aggregation_matches_the_lu_on_a_large_grid() {
+        let mdp = grid(363, 0.3, 0.99);
+        assert!(mdp.n_states() >= crate::multilevel::SPLIT_MIN);
+        assert!(IterativeEvaluator::new(&mdp).hierarchy.smoothed());
+        assert!(!IterativeEvaluator::new(&grid(50, 0.3, 0.99)).hierarchy.smoothed());
+        for (seed, stochastic) in [(1, false), (2, true)] {
+            check_against_lu(&mdp, &random_policy(&mdp, seed, stochastic), 1e-10);
+        }
     }
 
     #[test]

@@ -1,21 +1,26 @@
 //! Aggregation multigrid for the two linear systems of one policy,
 //! `A v = r` (values) and `A^T d = D` (discounted visitation), `A = I - gamma P_pi`.
 //!
-//! The hierarchy is built once per MDP from the sparsity pattern alone: level 0 has the
-//! pattern of `A` (row `s` holds `{s} U succ(s)`, whatever the policy), each coarser
-//! level aggregates the nodes of the one below by plain greedy aggregation of its graph,
-//! and its pattern is that of `Q^T A Q` for the piecewise-constant prolongation `Q`. Per
-//! policy only numbers are filled in: level 0 from the MDP, each coarse entry as the
-//! sum of its precomputed fine entries (the Galerkin product of a piecewise-constant
-//! `Q` is a sum over blocks), the coarsest level factorised densely.
-//! Since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems; the transposed
-//! numbers are copied only when a visitation solve needs them.
+//! The hierarchy's patterns are built once per MDP from the sparsity pattern alone:
+//! level 0 has the pattern of `A` (row `s` holds `{s} U succ(s)`, whatever the policy),
+//! each coarser level aggregates the nodes of the one below by plain greedy aggregation
+//! of its graph. Per policy only numbers are filled in: level 0 from the MDP, the
+//! coarser levels from it, the coarsest level factorised densely. Two ways to coarsen:
 //!
-//! A W-cycle preconditions restarted flexible GMRES: on each level, [`SWEEPS`]
-//! Gauss-Seidel sweeps in alternating directions, the coarse correction, [`SWEEPS`]
-//! more; each coarse problem is solved by [`COARSE_CYCLES`] cycles of the level below
-//! (exactly, by a dense LU, at the coarsest). The caller certifies the answer from its
-//! true residual.
+//! - below [`SMOOTHED_MIN_STATES`] states, plain aggregation: the coarse pattern is that
+//!   of `Q^T A Q` for the piecewise-constant prolongation `Q`, each coarse entry the sum
+//!   of its precomputed fine entries (the Galerkin product of a piecewise-constant `Q` is
+//!   a sum over blocks); since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both
+//!   systems. A W-cycle ([`COARSE_CYCLES`] cycles of the level below per coarse problem)
+//!   with the finest correction scaled by [`OVER_CORRECTION`].
+//! - from [`SMOOTHED_MIN_STATES`] states, smoothed aggregation ([`Smoothed`]:
+//!   Petrov-Galerkin, with per-policy relaxed candidates), whose per-policy set-up pays
+//!   only there; one hierarchy again serves both systems. A V-cycle.
+//!
+//! The transposed numbers are copied only when a visitation solve needs them. The
+//! cycle preconditions restarted flexible GMRES: on each level, [`SWEEPS`] Gauss-Seidel
+//! sweeps in alternating directions, the coarse correction, [`SWEEPS`] more (exactly, by
+//! a dense LU, at the coarsest). The caller certifies the answer from its true residual.
 
 use crate::{Policy, TabularMdp};
 
@@ -107,6 +112,182 @@ struct Level {
     restrict: Gather,
     /// The entries of `a` that add up to each entry of the next level's `a`.
     coarsen: Gather,
+    /// The smoothed transfer operators to the next level, if this hierarchy uses them
+    /// (then `restrict` and `coarsen` are empty).
+    smoothed: Option<Smoothed>,
+}
+
+/// A compressed sparse row pattern of a rectangular matrix (no diagonal).
+#[derive(Debug, Clone, Default)]
+struct Csr {
+    ptr: Vec<usize>,
+    idx: Vec<u32>,
+}
+
+impl Csr {
+    /// The transpose (with `n_cols` rows), and for each of its entries the slot of the
+    /// same entry in `self`.
+    fn transpose(&self, n_cols: usize) -> (Csr, Vec<u32>) {
+        let mut ptr = vec![0usize; n_cols + 1];
+        for &j in &self.idx {
+            ptr[j as usize + 1] += 1;
+        }
+        for j in 0..n_cols {
+            ptr[j + 1] += ptr[j];
+        }
+        let mut next = ptr.clone();
+        let mut idx = vec![0u32; self.idx.len()];
+        let mut from = vec![0u32; self.idx.len()];
+        for i in 0..self.ptr.len() - 1 {
+            for k in self.ptr[i]..self.ptr[i + 1] {
+                let j = self.idx[k] as usize;
+                idx[next[j]] = i as u32;
+                from[next[j]] = k as u32;
+                next[j] += 1;
+            }
+        }
+        (Csr { ptr, idx }, from)
+    }
+
+    fn row(&self, i: usize) -> std::ops::Range<usize> {
+        self.ptr[i]..self.ptr[i + 1]
+    }
+}
+
+/// Smoothed-aggregation transfers of one level (Petrov-Galerkin), patterns only; the
+/// numbers are filled in per policy by [`smoothed_coarsen`].
+///
+/// With tentative prolongations `T` and `T'` on the aggregates (one column per
+/// aggregate: candidate vectors for `A` and for `A^T`, normalised on each aggregate),
+/// `W_r = diag(omega / rowsum|A|)` and `W_c = diag(omega / colsum|A|)`: the
+/// prolongation `P = (I - W_r A) T`, the restriction `R = T'^T (I - A W_c)`, the coarse
+/// matrix `R A P`. For the transposed system the roles swap (`R^T` prolongs, `P^T`
+/// restricts) and its coarse matrix is `(R A P)^T`, so one hierarchy serves both
+/// systems, as with plain aggregation. On level 0 the candidates are the ones vector
+/// relaxed by [`CANDIDATE_SWEEPS`] symmetric Gauss-Seidel sweeps on `A x = 0` (and `A^T
+/// x = 0`), for each policy; on the levels below, each aggregate's norms of the
+/// candidates above (the `R` factor of fitting `T` to them). This is PyAMG's
+/// nonsymmetric smoothed aggregation with its default candidate improvement
+/// (docs/experiments/smoothed_aggregation.py).
+#[derive(Debug, Clone)]
+struct Smoothed {
+    /// `P` by fine rows: row `i` holds `{agg[j] : j in row i of a}`.
+    p: Csr,
+    /// For each entry of `a`, its slot in `p`.
+    p_slot: Vec<u32>,
+    /// `R^T` by fine rows: row `i` holds `{agg[j] : j in row i of at}`.
+    rt: Csr,
+    /// For each entry of `at`, its slot in `rt`.
+    rt_slot: Vec<u32>,
+    /// `P^T` by coarse rows, and the slot in `p` of each entry.
+    pt: Csr,
+    pt_from: Vec<u32>,
+    /// `R` by coarse rows, and the slot in `rt` of each entry.
+    r: Csr,
+    r_from: Vec<u32>,
+    /// The pattern of `R A` (coarse rows, fine columns).
+    ra: Csr,
+    /// The fine nodes of each aggregate.
+    members: Gather,
+}
+
+/// The damping of the prolongation smoother, `omega` above (each row weighted by its
+/// absolute row sum, PyAMG's `weighting='local'`).
+const SMOOTHING_WEIGHT: f64 = 1.0;
+
+/// MDPs of at least this many states get the smoothed-aggregation hierarchy; smaller
+/// ones plain aggregation. Measured on the IRL loop (docs/performance.md): at 1024 x
+/// 1024 it takes the loop's visitation solves from 26-29 GMRES iterations to 17-19 and
+/// ten iterations of the loop from 50.0-50.8 s to 44.1-44.8 s; at 128 x 128 from 19.2
+/// to 12.8 on average, but there its per-policy set-up costs more than that saves (1.41
+/// s against 1.28 s for the whole run, with a serial prototype). Equal to
+/// [`SPLIT_MIN`]: none of the figures' MDPs is that large.
+const SMOOTHED_MIN_STATES: usize = SPLIT_MIN;
+
+/// Symmetric Gauss-Seidel sweeps that relax the level-0 candidates (PyAMG's default is
+/// four; at 1024 x 1024 two gave 15-17 visitation iterations instead of 17-19, but four
+/// loop iterations took 30.6 s against 29.1 s, one run each).
+const CANDIDATE_SWEEPS: usize = 1;
+
+/// Cycles of the level below per coarse problem with smoothed aggregation: a V-cycle
+/// (without relaxed candidates, the W-cycle saved 3% of the visitations' iterations at
+/// 128 x 128, 15.4 -> 14.9, and took longer).
+const SMOOTHED_COARSE_CYCLES: usize = 1;
+
+/// Rows `{agg[j] : j in row i of m}`, sorted, and each entry's slot.
+fn aggregated_rows(m: &Pattern, agg: &[u32]) -> (Csr, Vec<u32>) {
+    let mut ptr = Vec::with_capacity(m.n() + 1);
+    let mut idx = Vec::new();
+    let mut slot = vec![0u32; m.idx.len()];
+    ptr.push(0);
+    let mut cols: Vec<u32> = Vec::new();
+    for i in 0..m.n() {
+        let row = m.ptr[i]..m.ptr[i + 1];
+        cols.clear();
+        cols.extend(m.idx[row.clone()].iter().map(|&j| agg[j as usize]));
+        cols.sort_unstable();
+        cols.dedup();
+        let base = idx.len();
+        idx.extend_from_slice(&cols);
+        for k in row {
+            slot[k] = (base + cols.binary_search(&agg[m.idx[k] as usize]).expect("column")) as u32;
+        }
+        ptr.push(idx.len());
+    }
+    (Csr { ptr, idx }, slot)
+}
+
+impl Smoothed {
+    /// The transfers of the level with pattern `a` (and its transpose `at`) to the
+    /// `n_coarse` aggregates `agg`, and the pattern of the coarse matrix `R A P`.
+    fn new(a: &Pattern, at: &Pattern, agg: &[u32], n_coarse: usize) -> (Self, Pattern) {
+        let (p, p_slot) = aggregated_rows(a, agg);
+        let (rt, rt_slot) = aggregated_rows(at, agg);
+        let (pt, pt_from) = p.transpose(n_coarse);
+        let (r, r_from) = rt.transpose(n_coarse);
+        let n = a.n();
+        let mut mark = vec![u32::MAX; n.max(n_coarse)];
+        let mut cols: Vec<u32> = Vec::new();
+        // R A: row c is the union of the rows of `a` of the fine nodes in row c of R.
+        let mut ra = Csr { ptr: vec![0], idx: Vec::new() };
+        for c in 0..n_coarse {
+            cols.clear();
+            for s in r.row(c) {
+                let i = r.idx[s] as usize;
+                for &j in &a.idx[a.ptr[i]..a.ptr[i + 1]] {
+                    if mark[j as usize] != c as u32 {
+                        mark[j as usize] = c as u32;
+                        cols.push(j);
+                    }
+                }
+            }
+            cols.sort_unstable();
+            ra.idx.extend_from_slice(&cols);
+            ra.ptr.push(ra.idx.len());
+        }
+        mark.fill(u32::MAX);
+        // R A P: row c is the union of the rows of P of the columns of row c of R A.
+        let (mut ptr, mut idx, mut diag) = (vec![0], Vec::new(), Vec::with_capacity(n_coarse));
+        for c in 0..n_coarse {
+            cols.clear();
+            for s in ra.row(c) {
+                let j = ra.idx[s] as usize;
+                for &d in &p.idx[p.row(j)] {
+                    if mark[d as usize] != c as u32 {
+                        mark[d as usize] = c as u32;
+                        cols.push(d);
+                    }
+                }
+            }
+            cols.sort_unstable();
+            let base = idx.len();
+            idx.extend_from_slice(&cols);
+            diag.push(base + cols.binary_search(&(c as u32)).expect("diagonal"));
+            ptr.push(idx.len());
+        }
+        let members = Gather::new(agg, n_coarse);
+        (Self { p, p_slot, rt, rt_slot, pt, pt_from, r, r_from, ra, members }, Pattern { ptr, idx, diag })
+    }
 }
 
 /// For each target, its sources in increasing order: a scatter-add `out[to[k]] += x[k]`
@@ -150,7 +331,7 @@ impl Level {
         for (k, &slot) in to_t.iter().enumerate() {
             from_t[slot as usize] = k as u32;
         }
-        Self { a, at, from_t, agg: Vec::new(), restrict: Gather::default(), coarsen: Gather::default() }
+        Self { a, at, from_t, agg: Vec::new(), restrict: Gather::default(), coarsen: Gather::default(), smoothed: None }
     }
 
     fn n(&self) -> usize {
@@ -193,6 +374,7 @@ impl Hierarchy {
             ptr.push(idx.len());
             starts.push(slots.len());
         }
+        let smoothed = n >= SMOOTHED_MIN_STATES;
         let mut levels = vec![Level::new(Pattern { ptr, idx, diag })];
         loop {
             let depth = levels.len();
@@ -205,13 +387,26 @@ impl Hierarchy {
             if n_coarse as f64 > MIN_RATIO * n as f64 {
                 break;
             }
-            fine.restrict = Gather::new(&agg, n_coarse);
-            let (coarse, to_coarse) = galerkin_pattern(&fine.a, &agg, &fine.restrict);
-            fine.coarsen = Gather::new(&to_coarse, coarse.idx.len());
+            let coarse = if smoothed {
+                let (smoothed, coarse) = Smoothed::new(&fine.a, &fine.at, &agg, n_coarse);
+                fine.smoothed = Some(smoothed);
+                coarse
+            } else {
+                fine.restrict = Gather::new(&agg, n_coarse);
+                let (coarse, to_coarse) = galerkin_pattern(&fine.a, &agg, &fine.restrict);
+                fine.coarsen = Gather::new(&to_coarse, coarse.idx.len());
+                coarse
+            };
             fine.agg = agg;
             levels.push(Level::new(coarse));
         }
         Self { levels, slots, starts, gamma: mdp.gamma() }
+    }
+
+    /// Whether the levels are joined by smoothed aggregation (else plain aggregation).
+    #[cfg(test)]
+    pub(crate) fn smoothed(&self) -> bool {
+        self.levels[0].smoothed.is_some()
     }
 
     /// Nodes per level, finest first.
@@ -386,6 +581,166 @@ pub(crate) struct Numeric {
     lu: Option<DenseLu>,
     work: Vec<Work>,
     krylov: Krylov,
+    /// The numbers of each level's smoothed transfers (empty for plain aggregation).
+    transfer: Vec<TransferValues>,
+    /// Zeros, as long as level 0 (empty for plain aggregation): the accumulators of the
+    /// smoothed transfers' sparse products (the second for a split).
+    accs: [Vec<f64>; 2],
+}
+
+/// The numbers of [`Smoothed`]'s operators for one policy.
+#[derive(Debug, Clone, Default)]
+struct TransferValues {
+    p: Vec<f64>,
+    rt: Vec<f64>,
+    pt: Vec<f64>,
+    r: Vec<f64>,
+    ra: Vec<f64>,
+}
+
+impl TransferValues {
+    fn new(sm: &Smoothed) -> Self {
+        Self {
+            p: vec![0.0; sm.p.idx.len()],
+            rt: vec![0.0; sm.rt.idx.len()],
+            pt: vec![0.0; sm.pt.idx.len()],
+            r: vec![0.0; sm.r.idx.len()],
+            ra: vec![0.0; sm.ra.idx.len()],
+        }
+    }
+}
+
+/// Fills in the smoothed transfers of `level` (numbers `a`, candidates `bp` for `A` and
+/// `br` for `A^T`) and the next level's numbers `coarse` (pattern `coarse_pattern`);
+/// returns the next level's candidates. Every number is summed in a fixed order; from
+/// [`SPLIT_MIN`] fine nodes the rows go in two halves on two rayon tasks (each with
+/// its own accumulator of `accs`: zeros, at least as long as the level, left so).
+#[allow(clippy::too_many_arguments)]
+fn smoothed_coarsen(
+    level: &Level,
+    sm: &Smoothed,
+    a: &[f64],
+    tv: &mut TransferValues,
+    coarse_pattern: &Pattern,
+    coarse: &mut [f64],
+    accs: &mut [Vec<f64>; 2],
+    bp: &[f64],
+    br: &[f64],
+) -> (Vec<f64>, Vec<f64>) {
+    let (pa, pat) = (&level.a, &level.at);
+    let n = pa.n();
+    let split = n >= SPLIT_MIN;
+    let n_coarse = coarse_pattern.n();
+    // Each aggregate's norm of the candidates, and the candidates normalised on it.
+    let norms = |b: &[f64]| {
+        let mut squares = vec![0.0; n];
+        fill_rows(&mut squares, |j| b[j] * b[j]);
+        let mut out = vec![0.0; n_coarse];
+        sm.members.sum(&squares, &mut out);
+        update_rows(&mut out, |_, v| *v = v.sqrt());
+        out
+    };
+    let (np, nr) = (norms(bp), norms(br));
+    let tentative = |b: &[f64], norm: &[f64]| {
+        let mut t = vec![0.0; n];
+        fill_rows(&mut t, |j| {
+            let d = norm[level.agg[j] as usize];
+            if d > 0.0 { b[j] / d } else { 0.0 }
+        });
+        t
+    };
+    let (tp, tr) = (tentative(bp, &np), tentative(br, &nr));
+    // P = (I - W_r A) T, row by row.
+    for_row_halves(&sm.p.ptr, &mut tv.p, split, accs, |rows, out, _| {
+        let base = sm.p.ptr[rows.start];
+        out.fill(0.0);
+        for i in rows {
+            let row = pa.ptr[i]..pa.ptr[i + 1];
+            let sum: f64 = a[row.clone()].iter().map(|v| v.abs()).sum();
+            let w = SMOOTHING_WEIGHT / sum;
+            for k in row {
+                let delta = if k == pa.diag[i] { 1.0 } else { 0.0 };
+                out[sm.p_slot[k] as usize - base] += (delta - w * a[k]) * tp[pa.idx[k] as usize];
+            }
+        }
+    });
+    // R^T = (I - W_c A^T) T', row by row (the rows of `at` are the columns of `a`).
+    for_row_halves(&sm.rt.ptr, &mut tv.rt, split, accs, |rows, out, _| {
+        let base = sm.rt.ptr[rows.start];
+        out.fill(0.0);
+        for i in rows {
+            let row = pat.ptr[i]..pat.ptr[i + 1];
+            let sum: f64 = row.clone().map(|k| a[level.from_t[k] as usize].abs()).sum();
+            let w = SMOOTHING_WEIGHT / sum;
+            for k in row {
+                let delta = if k == pat.diag[i] { 1.0 } else { 0.0 };
+                out[sm.rt_slot[k] as usize - base] +=
+                    (delta - w * a[level.from_t[k] as usize]) * tr[pat.idx[k] as usize];
+            }
+        }
+    });
+    let (p, rt) = (&tv.p, &tv.rt);
+    update_rows(&mut tv.pt, |s, v| *v = p[sm.pt_from[s] as usize]);
+    update_rows(&mut tv.r, |s, v| *v = rt[sm.r_from[s] as usize]);
+    // R A, by coarse rows: each row summed in a dense accumulator over the fine columns.
+    let r = &tv.r;
+    for_row_halves(&sm.ra.ptr, &mut tv.ra, split, accs, |rows, out, acc| {
+        let base = sm.ra.ptr[rows.start];
+        for c in rows {
+            for s in sm.r.row(c) {
+                let (i, rv) = (sm.r.idx[s] as usize, r[s]);
+                for k in pa.ptr[i]..pa.ptr[i + 1] {
+                    acc[pa.idx[k] as usize] += rv * a[k];
+                }
+            }
+            for t in sm.ra.row(c) {
+                let j = sm.ra.idx[t] as usize;
+                out[t - base] = acc[j];
+                acc[j] = 0.0;
+            }
+        }
+    });
+    // (R A) P, by coarse rows, over the coarse columns.
+    let (ra, p) = (&tv.ra, &tv.p);
+    for_row_halves(&coarse_pattern.ptr, coarse, split, accs, |rows, out, acc| {
+        let base = coarse_pattern.ptr[rows.start];
+        for c in rows {
+            for t in sm.ra.row(c) {
+                let (j, v) = (sm.ra.idx[t] as usize, ra[t]);
+                for m in sm.p.row(j) {
+                    acc[sm.p.idx[m] as usize] += v * p[m];
+                }
+            }
+            for e in coarse_pattern.ptr[c]..coarse_pattern.ptr[c + 1] {
+                let d = coarse_pattern.idx[e] as usize;
+                out[e - base] = acc[d];
+                acc[d] = 0.0;
+            }
+        }
+    });
+    (np, nr)
+}
+
+/// `f(rows, numbers of those rows, accumulator)` over the rows of a compressed-row layout
+/// `ptr` whose numbers are `out`: all at once, or as two halves of the rows on two rayon
+/// tasks (with the two accumulators) when `split`. Each row's numbers depend on that
+/// row alone, so the halves give the same bits.
+fn for_row_halves(
+    ptr: &[usize],
+    out: &mut [f64],
+    split: bool,
+    accs: &mut [Vec<f64>; 2],
+    f: impl Fn(std::ops::Range<usize>, &mut [f64], &mut [f64]) + Sync,
+) {
+    let n = ptr.len() - 1;
+    let [first_acc, second_acc] = accs;
+    if !split {
+        f(0..n, out, first_acc);
+        return;
+    }
+    let mid = n / 2;
+    let (first, second) = out.split_at_mut(ptr[mid]);
+    rayon::join(|| f(0..mid, first, first_acc), || f(mid..n, second, second_acc));
 }
 
 #[derive(Debug, Clone)]
@@ -412,6 +767,17 @@ impl Numeric {
                 .map(|l| Work { x: vec![0.0; l.n()], b: vec![0.0; l.n()], r: vec![0.0; l.n()], shadow: Vec::new() })
                 .collect(),
             krylov: Krylov::default(),
+            transfer: h
+                .levels
+                .iter()
+                .map(|l| l.smoothed.as_ref().map(TransferValues::new).unwrap_or_default())
+                .collect(),
+            accs: if h.levels[0].smoothed.is_some() {
+                let n = h.levels[0].n();
+                [vec![0.0; n], if n >= SPLIT_MIN { vec![0.0; n] } else { Vec::new() }]
+            } else {
+                [Vec::new(), Vec::new()]
+            },
         }
     }
 
@@ -445,11 +811,32 @@ impl Numeric {
             let (first, second) = a0.split_at_mut(level0.a.ptr[mid]);
             rayon::join(|| fill(0..mid, first), || fill(mid..n0, second));
         }
+        let mut cand: Option<(Vec<f64>, Vec<f64>)> = None;
         for l in 0..h.levels.len() {
             let level = &h.levels[l];
+            if l == 1 && h.levels[0].smoothed.is_some() {
+                cand = Some(self.relaxed_candidates(h));
+            }
             if l > 0 {
                 let (fine, coarse) = self.a.split_at_mut(l);
-                h.levels[l - 1].coarsen.sum(&fine[l - 1], &mut coarse[0]);
+                let above = &h.levels[l - 1];
+                match &above.smoothed {
+                    None => above.coarsen.sum(&fine[l - 1], &mut coarse[0]),
+                    Some(sm) => {
+                        let (bp, br) = cand.take().expect("candidates");
+                        cand = Some(smoothed_coarsen(
+                            above,
+                            sm,
+                            &fine[l - 1],
+                            &mut self.transfer[l - 1],
+                            &level.a,
+                            &mut coarse[0],
+                            &mut self.accs,
+                            &bp,
+                            &br,
+                        ));
+                    }
+                }
             }
             let a = &self.a[l];
             for (d, &k) in self.inv_diag[l].iter_mut().zip(&level.a.diag) {
@@ -469,6 +856,28 @@ impl Numeric {
             DenseLu::new(n, dense)
         });
         self.transposed = false;
+    }
+
+    /// Level 0's candidates for `A` and for `A^T`: the ones vector relaxed by
+    /// [`CANDIDATE_SWEEPS`] symmetric Gauss-Seidel sweeps on `A x = 0` and on `A^T x = 0`
+    /// (before the coarse levels exist, so only level 0's transpose is filled in here).
+    fn relaxed_candidates(&mut self, h: &Hierarchy) -> (Vec<f64>, Vec<f64>) {
+        let level = &h.levels[0];
+        let (a, from) = (&self.a[0], &level.from_t);
+        update_rows(&mut self.at[0], |j, v| *v = a[from[j] as usize]);
+        self.transposed = true;
+        let zeros = vec![0.0; level.n()];
+        let mut shadow = Vec::new();
+        let mut candidates = [Side::Values, Side::Visitation].map(|side| {
+            let mut x = vec![1.0; level.n()];
+            for sweep in 0..2 * CANDIDATE_SWEEPS {
+                self.smooth(h, 0, side, &zeros, &mut x, sweep % 2 == 0, &mut shadow);
+            }
+            x
+        });
+        self.transposed = false;
+        let [bp, br] = std::mem::take(&mut candidates);
+        (bp, br)
     }
 
     /// Makes the matrices of `side` ready: for the visitation, copies each level's `A`
@@ -580,17 +989,46 @@ impl Numeric {
         let r = &mut here[0].r;
         self.residual(h, l, side, b, x, r);
         let coarse = &mut below[0];
-        h.levels[l].restrict.sum(r, &mut coarse.b);
+        let smoothed = h.levels[l].smoothed.as_ref().map(|sm| (sm, &self.transfer[l]));
+        match smoothed {
+            None => h.levels[l].restrict.sum(r, &mut coarse.b),
+            Some((sm, tv)) => {
+                let (m, v) = match side {
+                    Side::Values => (&sm.r, &tv.r),
+                    Side::Visitation => (&sm.pt, &tv.pt),
+                };
+                let r = &*r;
+                fill_rows(&mut coarse.b, |c| row_dot(&m.idx[m.row(c)], &v[m.row(c)], r));
+            }
+        }
         let (mut cx, cb) = (std::mem::take(&mut coarse.x), std::mem::take(&mut coarse.b));
         cx.iter_mut().for_each(|v| *v = 0.0);
         // The coarsest level is solved (or smoothed) by one call.
-        let cycles = if l + 1 == last { 1 } else { COARSE_CYCLES };
+        let cycles = if l + 1 == last {
+            1
+        } else if smoothed.is_some() {
+            SMOOTHED_COARSE_CYCLES
+        } else {
+            COARSE_CYCLES
+        };
         for _ in 0..cycles {
             self.cycle(h, l + 1, side, &cb, &mut cx, below);
         }
-        let agg = &h.levels[l].agg;
-        let scale = if l == 0 { OVER_CORRECTION } else { 1.0 };
-        update_rows(x, |i, xi| *xi += scale * cx[agg[i] as usize]);
+        match smoothed {
+            None => {
+                let agg = &h.levels[l].agg;
+                let scale = if l == 0 { OVER_CORRECTION } else { 1.0 };
+                update_rows(x, |i, xi| *xi += scale * cx[agg[i] as usize]);
+            }
+            Some((sm, tv)) => {
+                let (m, v) = match side {
+                    Side::Values => (&sm.p, &tv.p),
+                    Side::Visitation => (&sm.rt, &tv.rt),
+                };
+                let cx = &cx;
+                update_rows(x, |i, xi| *xi += row_dot(&m.idx[m.row(i)], &v[m.row(i)], cx));
+            }
+        }
         below[0].x = cx;
         below[0].b = cb;
         for sweep in 0..SWEEPS {
