@@ -1,10 +1,13 @@
 """Plain against smoothed aggregation on the IRL loop's visitation systems (pyamg).
 
-The experiment behind "smoothed aggregation" in docs/performance.md (Tried and dropped).
+The experiment behind smoothed aggregation in docs/performance.md (the change that landed,
+and "Tried and dropped").
 
-    python3 -m venv venv && venv/bin/pip install numpy scipy pyamg
-    target/release/apprentice gridworld --seed 0 --out grid.json        # 128 x 128
+    python3 -m venv venv && venv/bin/pip install numpy scipy pyamg   # pyamg 5.4.1 here
+    target/release/apprentice gridworld --seed 1 --out grid.json        # 128 x 128
     venv/bin/python docs/experiments/smoothed_aggregation.py grid.json 8 0,1,5,9
+    target/release/apprentice gridworld --seed 1 --size 512 --sparse-features --out grid512.json
+    venv/bin/python docs/experiments/smoothed_aggregation.py grid512.json 3 0,1,4
 
 It runs the projection loop of `cargo xtask bench --vs-python`'s reference (value
 iteration, here to a tighter 1e-6 (1 - gamma) / gamma span, and `mu` by `splu`) for the

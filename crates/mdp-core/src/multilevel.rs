@@ -958,7 +958,7 @@ impl Numeric {
         x[mid..].copy_from_slice(&shadow[mid..]);
     }
 
-    /// `x = K b`, one W-cycle from zero, at level 0. Uses the work space of levels >= 1.
+    /// `x = K b`, one multigrid cycle from zero, at level 0. Uses the work space of levels >= 1.
     fn precondition(&mut self, h: &Hierarchy, level: usize, side: Side, b: &[f64], x: &mut [f64]) {
         let mut work = std::mem::take(&mut self.work);
         x.iter_mut().for_each(|v| *v = 0.0);
@@ -1041,7 +1041,7 @@ impl Numeric {
         self.residual(h, 0, side, b, x, out);
     }
 
-    /// Restarted GMRES on `M x = b`, right-preconditioned by the W-cycle `K`, from `x`;
+    /// Restarted GMRES on `M x = b`, right-preconditioned by the multigrid cycle `K`, from `x`;
     /// stops when the (recurrence) 2-norm of the residual is at most `target` or after
     /// `max_iterations` inner iterations. Returns the inner iterations done.
     ///
@@ -1158,7 +1158,8 @@ impl Krylov {
 /// 2^17 rather than value iteration's 2^18 states: the W-cycle visits level 1 twice per
 /// cycle, and at 1024 x 1024 (level 1 of 175,104 nodes) splitting it took the
 /// issue's million-state run from 156 s to 146 s; at 2^15 and 2^16 the 256 x 256 runs
-/// were slower.
+/// were slower (both measured with plain aggregation, before smoothed aggregation
+/// took over from 2^17 states).
 pub(crate) const SPLIT_MIN: usize = 1 << 17;
 
 /// `out[i] = f(i)` for every `i`, on two halves when `out` is long.
