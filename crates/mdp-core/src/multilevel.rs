@@ -192,7 +192,9 @@ struct Smoothed {
 }
 
 /// The damping of the prolongation smoother, `omega` above (each row weighted by its
-/// absolute row sum, PyAMG's `weighting='local'`).
+/// absolute row sum, PyAMG's `weighting='local'`). With 4/3 (PyAMG's default, meant for
+/// its spectral-radius scaling) the million-state run reached policy 0 only after 124 s
+/// instead of about 14 s; 0.8 was no faster than 1 (docs/performance.md).
 const SMOOTHING_WEIGHT: f64 = 1.0;
 
 /// MDPs of at least this many states get the smoothed-aggregation hierarchy; smaller
