@@ -71,32 +71,38 @@ impl Pattern {
         self.ptr.len() - 1
     }
 
-    /// The transpose, and for each entry of `self` its slot in the transpose.
-    #[allow(clippy::needless_range_loop)] // rows and their entries by index, as in CSR texts
+    /// The transpose, and for each of its entries the slot of the same entry in `self`.
     fn transpose(&self) -> (Pattern, Vec<u32>) {
         let n = self.n();
-        let mut count = vec![0usize; n + 1];
-        for &j in &self.idx {
-            count[j as usize + 1] += 1;
-        }
-        for i in 0..n {
-            count[i + 1] += count[i];
-        }
-        let ptr = count.clone();
-        let mut next = count;
-        let mut idx = vec![0u32; self.idx.len()];
-        let mut slot = vec![0u32; self.idx.len()];
-        for i in 0..n {
-            for k in self.ptr[i]..self.ptr[i + 1] {
-                let j = self.idx[k] as usize;
-                idx[next[j]] = i as u32;
-                slot[k] = next[j] as u32;
-                next[j] += 1;
-            }
-        }
+        let (ptr, idx, from) = transpose_rows(&self.ptr, &self.idx, n);
         let diag = (0..n).map(|i| ptr[i] + idx[ptr[i]..ptr[i + 1]].partition_point(|&j| (j as usize) < i)).collect();
-        (Pattern { ptr, idx, diag }, slot)
+        (Pattern { ptr, idx, diag }, from)
     }
+}
+
+/// The transpose (`n_cols` rows) of the compressed rows `ptr`, `idx`: its `ptr` and `idx`,
+/// each row's entries in increasing order, and for each entry the slot of the same entry
+/// in the input.
+fn transpose_rows(ptr: &[usize], idx: &[u32], n_cols: usize) -> (Vec<usize>, Vec<u32>, Vec<u32>) {
+    let mut t_ptr = vec![0usize; n_cols + 1];
+    for &j in idx {
+        t_ptr[j as usize + 1] += 1;
+    }
+    for j in 0..n_cols {
+        t_ptr[j + 1] += t_ptr[j];
+    }
+    let mut next = t_ptr.clone();
+    let mut t_idx = vec![0u32; idx.len()];
+    let mut from = vec![0u32; idx.len()];
+    for (i, row) in ptr.windows(2).enumerate() {
+        for (k, &j) in (row[0]..row[1]).zip(&idx[row[0]..row[1]]) {
+            let j = j as usize;
+            t_idx[next[j]] = i as u32;
+            from[next[j]] = k as u32;
+            next[j] += 1;
+        }
+    }
+    (t_ptr, t_idx, from)
 }
 
 /// One level of the hierarchy (pattern only).
@@ -128,24 +134,7 @@ impl Csr {
     /// The transpose (with `n_cols` rows), and for each of its entries the slot of the
     /// same entry in `self`.
     fn transpose(&self, n_cols: usize) -> (Csr, Vec<u32>) {
-        let mut ptr = vec![0usize; n_cols + 1];
-        for &j in &self.idx {
-            ptr[j as usize + 1] += 1;
-        }
-        for j in 0..n_cols {
-            ptr[j + 1] += ptr[j];
-        }
-        let mut next = ptr.clone();
-        let mut idx = vec![0u32; self.idx.len()];
-        let mut from = vec![0u32; self.idx.len()];
-        for i in 0..self.ptr.len() - 1 {
-            for k in self.ptr[i]..self.ptr[i + 1] {
-                let j = self.idx[k] as usize;
-                idx[next[j]] = i as u32;
-                from[next[j]] = k as u32;
-                next[j] += 1;
-            }
-        }
+        let (ptr, idx, from) = transpose_rows(&self.ptr, &self.idx, n_cols);
         (Csr { ptr, idx }, from)
     }
 
@@ -328,11 +317,7 @@ impl Gather {
 
 impl Level {
     fn new(a: Pattern) -> Self {
-        let (at, to_t) = a.transpose();
-        let mut from_t = vec![0u32; to_t.len()];
-        for (k, &slot) in to_t.iter().enumerate() {
-            from_t[slot as usize] = k as u32;
-        }
+        let (at, from_t) = a.transpose();
         Self { a, at, from_t, agg: Vec::new(), restrict: Gather::default(), coarsen: Gather::default(), smoothed: None }
     }
 
