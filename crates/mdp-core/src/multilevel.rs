@@ -84,25 +84,33 @@ impl Pattern {
 /// each row's entries in increasing order, and for each entry the slot of the same entry
 /// in the input.
 fn transpose_rows(ptr: &[usize], idx: &[u32], n_cols: usize) -> (Vec<usize>, Vec<u32>, Vec<u32>) {
-    let mut t_ptr = vec![0usize; n_cols + 1];
-    for &j in idx {
-        t_ptr[j as usize + 1] += 1;
-    }
-    for j in 0..n_cols {
-        t_ptr[j + 1] += t_ptr[j];
-    }
-    let mut next = t_ptr.clone();
-    let mut t_idx = vec![0u32; idx.len()];
-    let mut from = vec![0u32; idx.len()];
+    let mut row_of = vec![0u32; idx.len()];
     for (i, row) in ptr.windows(2).enumerate() {
-        for (k, &j) in (row[0]..row[1]).zip(&idx[row[0]..row[1]]) {
-            let j = j as usize;
-            t_idx[next[j]] = i as u32;
-            from[next[j]] = k as u32;
-            next[j] += 1;
-        }
+        row_of[row[0]..row[1]].fill(i as u32);
     }
+    let (t_ptr, from) = bucket(idx, n_cols);
+    let t_idx = from.iter().map(|&k| row_of[k as usize]).collect();
     (t_ptr, t_idx, from)
+}
+
+/// A stable counting sort of the positions `k` of `keys` by `keys[k] < n_buckets`: the
+/// start of each bucket (and the end), and the positions in bucket order, increasing
+/// within a bucket.
+fn bucket(keys: &[u32], n_buckets: usize) -> (Vec<usize>, Vec<u32>) {
+    let mut ptr = vec![0usize; n_buckets + 1];
+    for &key in keys {
+        ptr[key as usize + 1] += 1;
+    }
+    for b in 0..n_buckets {
+        ptr[b + 1] += ptr[b];
+    }
+    let mut next = ptr.clone();
+    let mut positions = vec![0u32; keys.len()];
+    for (k, &key) in keys.iter().enumerate() {
+        positions[next[key as usize]] = k as u32;
+        next[key as usize] += 1;
+    }
+    (ptr, positions)
 }
 
 /// One level of the hierarchy (pattern only).
@@ -293,19 +301,7 @@ struct Gather {
 impl Gather {
     /// The gather of the scatter `out[to[k]] += x[k]` into `n_targets` targets.
     fn new(to: &[u32], n_targets: usize) -> Self {
-        let mut ptr = vec![0usize; n_targets + 1];
-        for &t in to {
-            ptr[t as usize + 1] += 1;
-        }
-        for t in 0..n_targets {
-            ptr[t + 1] += ptr[t];
-        }
-        let mut next = ptr.clone();
-        let mut idx = vec![0u32; to.len()];
-        for (k, &t) in to.iter().enumerate() {
-            idx[next[t as usize]] = k as u32;
-            next[t as usize] += 1;
-        }
+        let (ptr, idx) = bucket(to, n_targets);
         Self { ptr, idx }
     }
 
@@ -855,7 +851,7 @@ impl Numeric {
         self.transposed = true;
         let zeros = vec![0.0; level.n()];
         let mut shadow = Vec::new();
-        let mut candidates = [Side::Values, Side::Visitation].map(|side| {
+        let [bp, br] = [Side::Values, Side::Visitation].map(|side| {
             let mut x = vec![1.0; level.n()];
             for sweep in 0..2 * CANDIDATE_SWEEPS {
                 self.smooth(h, 0, side, &zeros, &mut x, sweep % 2 == 0, &mut shadow);
@@ -863,7 +859,6 @@ impl Numeric {
             x
         });
         self.transposed = false;
-        let [bp, br] = std::mem::take(&mut candidates);
         (bp, br)
     }
 
