@@ -80,6 +80,26 @@ impl Pattern {
     }
 }
 
+/// What the two halves of a split sweep read of each other: with `mid = n / 2`, the
+/// rows `mid..n` read no column below `lo`, and the rows `0..mid` no column from `hi`
+/// on (`lo <= mid <= hi`). On a gridworld each band is about one row of the grid; an MDP
+/// with long jumps across the middle has wide bands, and its sweeps copy more.
+#[derive(Debug, Clone, Copy, Default)]
+struct CrossBand {
+    lo: usize,
+    hi: usize,
+}
+
+impl CrossBand {
+    fn new(p: &Pattern) -> Self {
+        let (n, mid) = (p.n(), p.n() / 2);
+        let cols = |rows: std::ops::Range<usize>| p.idx[p.ptr[rows.start]..p.ptr[rows.end]].iter().map(|&j| j as usize);
+        let lo = cols(mid..n).fold(mid, usize::min);
+        let hi = cols(0..mid).fold(mid, |h, j| h.max(j + 1));
+        Self { lo, hi }
+    }
+}
+
 /// The transpose (`n_cols` rows) of the compressed rows `ptr`, `idx`: its `ptr` and `idx`,
 /// each row's entries in increasing order, and for each entry the slot of the same entry
 /// in the input.
@@ -118,6 +138,9 @@ fn bucket(keys: &[u32], n_buckets: usize) -> (Vec<usize>, Vec<u32>) {
 struct Level {
     a: Pattern,
     at: Pattern,
+    /// For a split sweep (from [`SPLIT_MIN`] nodes), the entries of the other half that
+    /// each half reads, in `a` and in `at` (see [`CrossBand`]).
+    bands: [CrossBand; 2],
     /// Slot in `a` of each entry of `at` (so the transpose is a gather).
     from_t: Vec<u32>,
     /// Aggregate (node of the next level) of each node; empty at the coarsest level.
@@ -314,7 +337,17 @@ impl Gather {
 impl Level {
     fn new(a: Pattern) -> Self {
         let (at, from_t) = a.transpose();
-        Self { a, at, from_t, agg: Vec::new(), restrict: Gather::default(), coarsen: Gather::default(), smoothed: None }
+        let bands = [CrossBand::new(&a), CrossBand::new(&at)];
+        Self {
+            a,
+            at,
+            bands,
+            from_t,
+            agg: Vec::new(),
+            restrict: Gather::default(),
+            coarsen: Gather::default(),
+            smoothed: None,
+        }
     }
 
     fn n(&self) -> usize {
@@ -853,9 +886,7 @@ impl Numeric {
         let mut shadow = Vec::new();
         let [bp, br] = [Side::Values, Side::Visitation].map(|side| {
             let mut x = vec![1.0; level.n()];
-            for sweep in 0..2 * CANDIDATE_SWEEPS {
-                self.smooth(h, 0, side, &zeros, &mut x, sweep % 2 == 0, &mut shadow);
-            }
+            self.smooth(h, 0, side, &zeros, &mut x, 2 * CANDIDATE_SWEEPS, true, &mut shadow);
             x
         });
         self.transposed = false;
@@ -904,13 +935,16 @@ impl Numeric {
         }
     }
 
-    /// One Gauss-Seidel sweep on `M x = b` at level `l`.
+    /// `sweeps` Gauss-Seidel sweeps on `M x = b` at level `l`, alternately forward and
+    /// backward, the first forward if `forward`.
     ///
     /// Levels of at least [`SPLIT_MIN`] nodes are swept as two blocks of rows on two
-    /// rayon tasks, each in place on its own copy of `x` (the second in `shadow`): a block
-    /// reads the other's entries as they were before the sweep (block Jacobi between the
-    /// two halves, Gauss-Seidel within each), so the numbers do not depend on how the
-    /// tasks are scheduled nor on the number of threads.
+    /// rayon tasks: the first in place in `x`, the second in place in its own copy
+    /// `shadow`. A block reads the other's entries as they were before the sweep (block
+    /// Jacobi between the two halves, Gauss-Seidel within each), so the numbers do not
+    /// depend on how the tasks are scheduled nor on the number of threads. Between two
+    /// sweeps only the bands that the halves read of each other ([`CrossBand`]) are
+    /// exchanged; the second half goes back into `x` after the last sweep.
     #[allow(clippy::too_many_arguments)]
     fn smooth(
         &self,
@@ -919,6 +953,7 @@ impl Numeric {
         side: Side,
         b: &[f64],
         x: &mut [f64],
+        sweeps: usize,
         forward: bool,
         shadow: &mut Vec<f64>,
     ) {
@@ -926,18 +961,12 @@ impl Numeric {
         let inv = &self.inv_diag[l];
         let n = p.n();
         if n < SPLIT_MIN {
-            sweep_rows(p, v, inv, b, x, 0, n, forward);
+            for sweep in 0..sweeps {
+                sweep_rows(p, v, inv, b, x, 0, n, forward == (sweep % 2 == 0));
+            }
             return;
         }
-        let mid = n / 2;
-        shadow.resize(n, 0.0);
-        shadow.copy_from_slice(x);
-        let other = &mut shadow[..];
-        rayon::join(
-            || sweep_rows(p, v, inv, b, x, 0, mid, forward),
-            || sweep_rows(p, v, inv, b, other, mid, n, forward),
-        );
-        x[mid..].copy_from_slice(&shadow[mid..]);
+        sweep_halves(p, v, inv, b, x, h.levels[l].bands[side as usize], sweeps, forward, shadow);
     }
 
     /// `x = K b`, one multigrid cycle from zero, at level 0. Uses the work space of levels >= 1.
@@ -957,16 +986,12 @@ impl Numeric {
                     lu.solve(x, side == Side::Visitation);
                 }
                 None => {
-                    for sweep in 0..8 {
-                        self.smooth(h, l, side, b, x, sweep % 2 == 0, &mut work[0].shadow);
-                    }
+                    self.smooth(h, l, side, b, x, 8, true, &mut work[0].shadow);
                 }
             }
             return;
         }
-        for sweep in 0..SWEEPS {
-            self.smooth(h, l, side, b, x, sweep % 2 == 0, &mut work[0].shadow);
-        }
+        self.smooth(h, l, side, b, x, SWEEPS, true, &mut work[0].shadow);
         let (here, below) = work.split_at_mut(1);
         let r = &mut here[0].r;
         self.residual(h, l, side, b, x, r);
@@ -1013,9 +1038,7 @@ impl Numeric {
         }
         below[0].x = cx;
         below[0].b = cb;
-        for sweep in 0..SWEEPS {
-            self.smooth(h, l, side, b, x, sweep % 2 == 1, &mut work[0].shadow);
-        }
+        self.smooth(h, l, side, b, x, SWEEPS, false, &mut work[0].shadow);
     }
 
     /// `out = b - M x` at level 0.
@@ -1190,6 +1213,40 @@ fn sweep_rows(p: &Pattern, v: &[f64], inv: &[f64], b: &[f64], x: &mut [f64], sta
     }
 }
 
+/// `sweeps` Gauss-Seidel sweeps of [`Numeric::smooth`] as two blocks of rows on two rayon
+/// tasks (the first half in place in `x`, the second in `shadow`), exchanging only the
+/// `band` that the halves read of each other between two sweeps.
+#[allow(clippy::too_many_arguments)]
+fn sweep_halves(
+    p: &Pattern,
+    v: &[f64],
+    inv: &[f64],
+    b: &[f64],
+    x: &mut [f64],
+    band: CrossBand,
+    sweeps: usize,
+    forward: bool,
+    shadow: &mut Vec<f64>,
+) {
+    let (n, CrossBand { lo, hi }) = (p.n(), band);
+    let mid = n / 2;
+    shadow.resize(n, 0.0);
+    shadow[lo..].copy_from_slice(&x[lo..]);
+    for sweep in 0..sweeps {
+        if sweep > 0 {
+            x[mid..hi].copy_from_slice(&shadow[mid..hi]);
+            shadow[lo..mid].copy_from_slice(&x[lo..mid]);
+        }
+        let other = &mut shadow[..];
+        let forward = forward == (sweep % 2 == 0);
+        rayon::join(
+            || sweep_rows(p, v, inv, b, x, 0, mid, forward),
+            || sweep_rows(p, v, inv, b, other, mid, n, forward),
+        );
+    }
+    x[mid..].copy_from_slice(&shadow[mid..]);
+}
+
 /// One Gauss-Seidel update of row `i`.
 #[inline(always)]
 fn relax(p: &Pattern, v: &[f64], inv: &[f64], b: &[f64], x: &mut [f64], i: usize) {
@@ -1256,6 +1313,51 @@ mod tests {
             let mut gathered = vec![f64::NAN; n_targets];
             Gather::new(&to, n_targets).sum(&x, &mut gathered);
             assert!(scattered.iter().zip(&gathered).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
+
+    /// The split sweeps exchange only the bands the halves read of each other; they give
+    /// the bits of the plain definition (each half reads a copy of the other's entries as
+    /// they were before the sweep), on a banded matrix and on one with long jumps.
+    #[test]
+    fn split_sweeps_exchange_only_what_the_halves_read() {
+        let n = 61;
+        for (jump, band) in [(3, (27, 33)), (40, (0, 61))] {
+            // Row i: 2 on the diagonal, -0.5 and -0.3 at i + jump and i - jump if inside.
+            let (mut ptr, mut idx, mut val, mut diag) = (vec![0], Vec::new(), Vec::new(), Vec::new());
+            for i in 0..n {
+                if i >= jump {
+                    idx.push((i - jump) as u32);
+                    val.push(-0.3);
+                }
+                diag.push(idx.len());
+                idx.push(i as u32);
+                val.push(2.0 + (i % 3) as f64 * 0.25);
+                if i + jump < n {
+                    idx.push((i + jump) as u32);
+                    val.push(-0.5);
+                }
+                ptr.push(idx.len());
+            }
+            let p = Pattern { ptr, idx, diag };
+            let band_found = CrossBand::new(&p);
+            assert_eq!((band_found.lo, band_found.hi), band);
+            let inv: Vec<f64> = p.diag.iter().map(|&k| 1.0 / val[k]).collect();
+            let b: Vec<f64> = (0..n).map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.4).collect();
+            let start: Vec<f64> = (0..n).map(|i| (i % 5) as f64 * 0.1).collect();
+            for (sweeps, forward) in [(1, true), (2, false), (5, true)] {
+                let (mut x, mut shadow) = (start.clone(), Vec::new());
+                sweep_halves(&p, &val, &inv, &b, &mut x, band_found, sweeps, forward, &mut shadow);
+                let (mut plain, mid) = (start.clone(), n / 2);
+                for sweep in 0..sweeps {
+                    let forward = forward == (sweep % 2 == 0);
+                    let mut other = plain.clone();
+                    sweep_rows(&p, &val, &inv, &b, &mut plain, 0, mid, forward);
+                    sweep_rows(&p, &val, &inv, &b, &mut other, mid, n, forward);
+                    plain[mid..].copy_from_slice(&other[mid..]);
+                }
+                assert!(x.iter().zip(&plain).all(|(a, c)| a.to_bits() == c.to_bits()), "jump {jump}, {sweeps} sweeps");
+            }
         }
     }
 }

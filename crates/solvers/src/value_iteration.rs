@@ -62,7 +62,7 @@ impl ValueIteration {
         let mut values = warm.map_or_else(|| vec![0.0; n], <[f64]>::to_vec);
         let mut next = vec![0.0; n];
         let mut actions = vec![0; n];
-        let mut shadow = Vec::new();
+        let mut split = SplitSweeps::new(mdp);
         let mut iterations = 0;
         // A warm start may already be converged: check it before sweeping.
         let mut check = warm.is_some();
@@ -71,6 +71,7 @@ impl ValueIteration {
         loop {
             // The last allowed sweep is always a check, so that a failure reports a bound.
             if check || iterations + 1 == self.max_iterations {
+                split.merge(&mut values);
                 let (lo, hi) = split_jacobi(kernel, &values, &mut next, &mut actions);
                 iterations += 1;
                 let span = hi - lo;
@@ -115,7 +116,7 @@ impl ValueIteration {
                 check = false;
                 continue;
             }
-            let (lo, hi) = sweep(kernel, &mut values, forward, &mut shadow);
+            let (lo, hi) = split.sweep(kernel, &mut values, forward);
             forward = !forward;
             iterations += 1;
             since_check += 1;
@@ -153,25 +154,75 @@ const LANES: usize = 2;
 /// on two rayon tasks; below it the tasks cost more than they save.
 pub const SPLIT_MIN_STATES: usize = 1 << 18;
 
-/// One in-place Gauss-Seidel sweep; returns the smallest and largest change.
+/// In-place Gauss-Seidel sweeps, as two blocks of states on two rayon tasks from
+/// [`SPLIT_MIN_STATES`] states on.
 ///
-/// From [`SPLIT_MIN_STATES`] states on, the two halves of the states are swept on two
-/// rayon tasks, each in place on its own copy of the values (the second in `shadow`):
-/// each half reads the other's values as they were before the sweep. The blocks depend
-/// only on the number of states, so the numbers do not depend on the number of threads.
-fn sweep<K: Kernel + Sync>(kernel: &K, values: &mut [f64], forward: bool, shadow: &mut Vec<f64>) -> (f64, f64) {
-    let n = kernel.n_states();
-    if n < SPLIT_MIN_STATES {
-        return sweep_states(kernel, values, 0, n, forward);
+/// The first block is swept in place in the values, the second in place in its own copy
+/// `shadow`; each reads the other's values as they were before the sweep. The blocks
+/// depend only on the number of states, so the numbers do not depend on the number of
+/// threads. Between two sweeps only the values that each block reads of the other (the
+/// states `lo..mid` and `mid..hi`, about one row of the grid on a gridworld) are
+/// exchanged; [`SplitSweeps::merge`] brings the second block back before anything else
+/// reads the values.
+struct SplitSweeps {
+    /// `n / 2` for a split MDP, else `None`.
+    mid: Option<usize>,
+    /// The states `mid..n` have no successor below `lo`, the states `0..mid` none from `hi` on.
+    lo: usize,
+    hi: usize,
+    shadow: Vec<f64>,
+    /// Whether `shadow[mid..]` holds the second block's current values.
+    live: bool,
+}
+
+impl SplitSweeps {
+    fn new(mdp: &TabularMdp) -> Self {
+        if mdp.n_states() < SPLIT_MIN_STATES {
+            return Self { mid: None, lo: 0, hi: 0, shadow: Vec::new(), live: false };
+        }
+        Self::halves(mdp)
     }
-    let mid = n / 2;
-    shadow.resize(n, 0.0);
-    shadow.copy_from_slice(values);
-    let other = &mut shadow[..];
-    let ((lo, hi), (lo2, hi2)) =
-        rayon::join(|| sweep_states(kernel, values, 0, mid, forward), || sweep_states(kernel, other, mid, n, forward));
-    values[mid..].copy_from_slice(&shadow[mid..]);
-    (lo.min(lo2), hi.max(hi2))
+
+    /// Split at `n / 2`, whatever the size.
+    fn halves(mdp: &TabularMdp) -> Self {
+        let n = mdp.n_states();
+        let mid = n / 2;
+        let successors =
+            |states: std::ops::Range<usize>| states.flat_map(|s| mdp.block(s).successors.iter().map(|&j| j as usize));
+        let lo = successors(mid..n).fold(mid, usize::min);
+        let hi = successors(0..mid).fold(mid, |h, j| h.max(j + 1));
+        Self { mid: Some(mid), lo, hi, shadow: vec![0.0; n], live: false }
+    }
+
+    /// One sweep; returns the smallest and largest change.
+    fn sweep<K: Kernel + Sync>(&mut self, kernel: &K, values: &mut [f64], forward: bool) -> (f64, f64) {
+        let n = kernel.n_states();
+        let Some(mid) = self.mid else {
+            return sweep_states(kernel, values, 0, n, forward);
+        };
+        let (lo, hi) = (self.lo, self.hi);
+        if self.live {
+            values[mid..hi].copy_from_slice(&self.shadow[mid..hi]);
+            self.shadow[lo..mid].copy_from_slice(&values[lo..mid]);
+        } else {
+            self.shadow[lo..].copy_from_slice(&values[lo..]);
+            self.live = true;
+        }
+        let other = &mut self.shadow[..];
+        let ((lo, hi), (lo2, hi2)) = rayon::join(
+            || sweep_states(kernel, values, 0, mid, forward),
+            || sweep_states(kernel, other, mid, n, forward),
+        );
+        (lo.min(lo2), hi.max(hi2))
+    }
+
+    /// Brings the second block's values back into `values`.
+    fn merge(&mut self, values: &mut [f64]) {
+        if let (Some(mid), true) = (self.mid, self.live) {
+            values[mid..].copy_from_slice(&self.shadow[mid..]);
+            self.live = false;
+        }
+    }
 }
 
 /// [`jacobi`], on two rayon tasks from [`SPLIT_MIN_STATES`] states on (the same numbers).
@@ -492,5 +543,55 @@ mod tests {
             .plan(&mdp, &reward, Some(&plan.values))
             .unwrap();
         assert_eq!(again.iterations, 1);
+    }
+
+    /// The split sweeps exchange only the bands the halves read of each other; they give
+    /// the bits of the plain definition (each half reads a copy of the other's values as
+    /// they were before the sweep), on a banded MDP and on one with long jumps.
+    #[test]
+    fn split_sweeps_exchange_only_what_the_halves_read() {
+        use crate::backup::StateReward;
+        use crate::kernel::ActionMajor;
+        let (n, n_actions) = (61, 2);
+        for (jump, band) in [(3, (27, 33)), (40, (0, 61))] {
+            let mut transitions = Vec::new();
+            for s in 0..n {
+                for a in 0..n_actions {
+                    // Moves by `step` either way, or stays where a move would leave the line.
+                    let step = if a == 0 { 1 } else { jump };
+                    let (up, down) = (if s + step < n { 0.5 } else { 0.0 }, if s >= step { 0.3 } else { 0.0 });
+                    transitions.push(Transition { state: s, action: a, next_state: s, probability: 1.0 - up - down });
+                    if up > 0.0 {
+                        transitions.push(Transition { state: s, action: a, next_state: s + step, probability: up });
+                    }
+                    if down > 0.0 {
+                        transitions.push(Transition { state: s, action: a, next_state: s - step, probability: down });
+                    }
+                }
+            }
+            let mdp = TabularMdp::new(n, n_actions, 0.95, vec![1.0 / n as f64; n], transitions).unwrap();
+            let reward: Vec<f64> = (0..n).map(|s| ((s * 7919) % 13) as f64 / 13.0 - 0.4).collect();
+            let kernel = ActionMajor { mdp: &mdp, reward: StateReward(&reward) };
+            let mut split = SplitSweeps::halves(&mdp);
+            let mid = n / 2;
+            assert_eq!((split.lo, split.hi), band);
+            let mut values: Vec<f64> = (0..n).map(|s| (s % 5) as f64 * 0.1).collect();
+            let mut plain = values.clone();
+            for sweep in 0..5 {
+                let forward = sweep % 3 != 1;
+                let got = split.sweep(&kernel, &mut values, forward);
+                let mut other = plain.clone();
+                let a = sweep_states(&kernel, &mut plain, 0, mid, forward);
+                let b = sweep_states(&kernel, &mut other, mid, n, forward);
+                plain[mid..].copy_from_slice(&other[mid..]);
+                assert_eq!(got, (a.0.min(b.0), a.1.max(b.1)));
+                if sweep == 2 {
+                    split.merge(&mut values);
+                    assert_eq!(values, plain);
+                }
+            }
+            split.merge(&mut values);
+            assert!(values.iter().zip(&plain).all(|(x, y)| x.to_bits() == y.to_bits()), "jump {jump}");
+        }
     }
 }
