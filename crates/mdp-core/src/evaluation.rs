@@ -271,7 +271,7 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 #[derive(Debug)]
 pub struct IterativeEvaluator<'m> {
     mdp: &'m TabularMdp,
-    hierarchy: Hierarchy,
+    hierarchy: &'m Hierarchy,
     numeric: Numeric,
     policy: Option<Policy>,
 }
@@ -292,10 +292,11 @@ pub struct Certified {
 }
 
 impl<'m> IterativeEvaluator<'m> {
-    /// Builds the aggregation hierarchy of `mdp` (its patterns do not depend on the policy).
+    /// An evaluator of `mdp`, on its aggregation hierarchy (patterns that do not depend
+    /// on the policy), which the first evaluator of an MDP builds and the others share.
     pub fn new(mdp: &'m TabularMdp) -> Self {
-        let hierarchy = Hierarchy::new(mdp);
-        let numeric = Numeric::new(&hierarchy);
+        let hierarchy = mdp.hierarchy();
+        let numeric = Numeric::new(hierarchy);
         Self { mdp, hierarchy, numeric, policy: None }
     }
 
@@ -312,7 +313,7 @@ impl<'m> IterativeEvaluator<'m> {
     /// Fills in the systems of `policy` on every level; the solves below then refer to it.
     pub fn set_policy(&mut self, policy: &Policy) -> Result<()> {
         check_policy(self.mdp, policy)?;
-        self.numeric.assemble(&self.hierarchy, self.mdp, policy);
+        self.numeric.assemble(self.hierarchy, self.mdp, policy);
         self.policy = Some(policy.clone());
         Ok(())
     }
@@ -395,8 +396,8 @@ impl<'m> IterativeEvaluator<'m> {
         let Some(policy) = self.policy.as_ref() else {
             return Err(MdpError::NoData("policy of the iterative evaluator (call set_policy first)"));
         };
-        self.numeric.prepare(&self.hierarchy, side);
-        let (h, gamma) = (&self.hierarchy, self.mdp.gamma());
+        self.numeric.prepare(self.hierarchy, side);
+        let (h, gamma) = (self.hierarchy, self.mdp.gamma());
         let norm = |r: &[f64]| match side {
             Side::Visitation => r.iter().map(|v| v.abs()).sum::<f64>(),
             Side::Values => r.iter().fold(0.0f64, |m, v| m.max(v.abs())),
@@ -531,6 +532,27 @@ mod tests {
         let levels = IterativeEvaluator::new(&grid(50, 0.3, 0.99)).level_sizes();
         assert!(levels.len() >= 3 && levels[0] == 2500, "{levels:?}");
         assert!(levels.windows(2).all(|w| w[1] < w[0]), "{levels:?}");
+    }
+
+    /// The evaluators of one MDP, and of its clones, share one hierarchy, built by the
+    /// first; its answers do not depend on which evaluator built it.
+    #[test]
+    fn evaluators_of_one_mdp_share_its_hierarchy() {
+        let mdp = grid(30, 0.3, 0.99);
+        let policy = random_policy(&mdp, 3, false);
+        let mut first = IterativeEvaluator::new(&mdp);
+        first.set_policy(&policy).unwrap();
+        let d = first.visitation(1e-10, None).unwrap().solution;
+        let clone = mdp.clone();
+        let (second, third) = (IterativeEvaluator::new(&mdp), IterativeEvaluator::new(&clone));
+        assert!(std::ptr::eq(first.hierarchy, second.hierarchy));
+        assert!(std::ptr::eq(first.hierarchy, third.hierarchy));
+        let fresh_mdp = grid(30, 0.3, 0.99);
+        let mut fresh = IterativeEvaluator::new(&fresh_mdp);
+        assert!(!std::ptr::eq(first.hierarchy, fresh.hierarchy));
+        fresh.set_policy(&policy).unwrap();
+        let e = fresh.visitation(1e-10, None).unwrap().solution;
+        assert!(d.iter().zip(&e).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     /// From 2^17 states the hierarchy is smoothed aggregation (and its sweeps split in

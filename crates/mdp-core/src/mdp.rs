@@ -3,6 +3,7 @@
 
 use rand::{Rng, RngExt};
 
+use crate::multilevel::Hierarchy;
 use crate::{MdpError, Result};
 
 /// Tolerance on the sum of a probability row or distribution.
@@ -71,6 +72,19 @@ pub struct TabularMdp {
     offsets: Vec<usize>,
     successors: Vec<u32>,
     probabilities: Vec<f64>,
+    /// The multigrid's aggregation hierarchy, built on first use and shared by every
+    /// [`crate::IterativeEvaluator`] of this MDP (it does not depend on the policy).
+    hierarchy: HierarchyCache,
+}
+
+/// A lazily built [`Hierarchy`]; a clone of the MDP shares it.
+#[derive(Clone, Default)]
+struct HierarchyCache(std::sync::OnceLock<std::sync::Arc<Hierarchy>>);
+
+impl std::fmt::Debug for HierarchyCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.get().is_some() { "HierarchyCache(built)" } else { "HierarchyCache(empty)" })
+    }
 }
 
 impl TabularMdp {
@@ -185,7 +199,17 @@ impl TabularMdp {
         }
 
         let initial_cdf = cumulative(&initial);
-        Ok(Self { n_states, n_actions, gamma, initial, initial_cdf, offsets, successors, probabilities })
+        Ok(Self {
+            n_states,
+            n_actions,
+            gamma,
+            initial,
+            initial_cdf,
+            offsets,
+            successors,
+            probabilities,
+            hierarchy: HierarchyCache::default(),
+        })
     }
 
     /// Number of states `|S|`.
@@ -210,6 +234,11 @@ impl TabularMdp {
     #[inline]
     pub fn initial(&self) -> &[f64] {
         &self.initial
+    }
+
+    /// The multigrid hierarchy of this MDP, built on the first call (by any evaluator).
+    pub(crate) fn hierarchy(&self) -> &Hierarchy {
+        self.hierarchy.0.get_or_init(|| std::sync::Arc::new(Hierarchy::new(self)))
     }
 
     /// The successor block of `state` (see [`SuccessorBlock`]).
