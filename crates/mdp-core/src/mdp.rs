@@ -152,7 +152,7 @@ impl TabularMdp {
                 .expect("fewer entries than rows leaves a row without one");
             return Err(MdpError::RowSum { state: missing.0, action: missing.1, sum: 0.0 });
         }
-        entries.sort_unstable_by_key(|&(s, next, a, _)| (s, next, a));
+        sort_entries(&mut entries);
 
         let mut offsets = Vec::with_capacity(n_states + 1);
         let mut successors: Vec<u32> = Vec::new();
@@ -295,6 +295,26 @@ pub(crate) fn check_distribution(what: &'static str, values: &[f64]) -> Result<(
     Ok(())
 }
 
+/// Orders the entries by `(state, next state, action)`. Files list them state by state
+/// (the gridworld's by `(state, action, next state)`): then each state's few entries are
+/// ordered where they are, in one pass, instead of by a sort of the whole list, which took
+/// about a quarter of loading the 1024 x 1024 gridworld (12.6 million entries). Repeated
+/// triples keep their order in the file either way.
+fn sort_entries(entries: &mut [(u32, u32, u32, f64)]) {
+    let key = |e: &(u32, u32, u32, f64)| (e.0, e.1, e.2);
+    if !entries.is_sorted_by_key(|e| e.0) {
+        entries.sort_by_key(key);
+        return;
+    }
+    let mut rest = entries;
+    while let Some(first) = rest.first() {
+        let n = rest.iter().position(|e| e.0 != first.0).unwrap_or(rest.len());
+        let (group, tail) = rest.split_at_mut(n);
+        group.sort_by_key(key);
+        rest = tail;
+    }
+}
+
 fn cumulative(p: &[f64]) -> Vec<f64> {
     let mut acc = 0.0;
     p.iter()
@@ -332,6 +352,29 @@ mod tests {
 
     fn t(state: usize, action: usize, next_state: usize, probability: f64) -> Transition {
         Transition { state, action, next_state, probability }
+    }
+
+    /// Entries listed state by state are ordered within each state; any other listing by
+    /// a sort of the whole list: the same order, repeated triples in file order.
+    #[test]
+    fn entries_are_ordered_by_state_next_state_and_action() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = |m: u64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % m) as u32
+        };
+        // Few distinct keys, so that triples repeat; the probability records the file order.
+        let listed: Vec<(u32, u32, u32, f64)> = (0..400).map(|i| (next(9), next(5), next(3), i as f64)).collect();
+        let mut by_state = listed.clone();
+        by_state.sort_by_key(|e| e.0);
+        for mut entries in [listed, by_state] {
+            let mut expected = entries.clone();
+            expected.sort_by_key(|e| (e.0, e.1, e.2));
+            sort_entries(&mut entries);
+            assert_eq!(entries, expected);
+        }
     }
 
     #[test]
