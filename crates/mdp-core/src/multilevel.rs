@@ -259,6 +259,30 @@ fn aggregated_rows(m: &Pattern, agg: &[u32]) -> (Csr, Vec<u32>) {
     (Csr { ptr, idx }, slot)
 }
 
+/// The pattern of a product `X Y` by rows (`n_cols` columns): row `c` is the sorted
+/// union of the rows of `Y` at the columns of row `c` of `X`, each given as `(ptr, idx)`.
+fn product_pattern(x: (&[usize], &[u32]), y: (&[usize], &[u32]), n_cols: usize) -> Csr {
+    let n_rows = x.0.len() - 1;
+    let mut mark = vec![u32::MAX; n_cols];
+    let mut cols: Vec<u32> = Vec::new();
+    let mut out = Csr { ptr: vec![0], idx: Vec::new() };
+    for c in 0..n_rows {
+        cols.clear();
+        for &j in &x.1[x.0[c]..x.0[c + 1]] {
+            for &d in &y.1[y.0[j as usize]..y.0[j as usize + 1]] {
+                if mark[d as usize] != c as u32 {
+                    mark[d as usize] = c as u32;
+                    cols.push(d);
+                }
+            }
+        }
+        cols.sort_unstable();
+        out.idx.extend_from_slice(&cols);
+        out.ptr.push(out.idx.len());
+    }
+    out
+}
+
 impl Smoothed {
     /// The transfers of the level with pattern `a` (and its transpose `at`) to the
     /// `n_coarse` aggregates `agg`, and the pattern of the coarse matrix `R A P`.
@@ -267,46 +291,14 @@ impl Smoothed {
         let (rt, rt_slot) = aggregated_rows(at, agg);
         let (pt, pt_from) = p.transpose(n_coarse);
         let (r, r_from) = rt.transpose(n_coarse);
-        let n = a.n();
-        let mut mark = vec![u32::MAX; n.max(n_coarse)];
-        let mut cols: Vec<u32> = Vec::new();
-        // R A: row c is the union of the rows of `a` of the fine nodes in row c of R.
-        let mut ra = Csr { ptr: vec![0], idx: Vec::new() };
-        for c in 0..n_coarse {
-            cols.clear();
-            for s in r.row(c) {
-                let i = r.idx[s] as usize;
-                for &j in &a.idx[a.ptr[i]..a.ptr[i + 1]] {
-                    if mark[j as usize] != c as u32 {
-                        mark[j as usize] = c as u32;
-                        cols.push(j);
-                    }
-                }
-            }
-            cols.sort_unstable();
-            ra.idx.extend_from_slice(&cols);
-            ra.ptr.push(ra.idx.len());
-        }
-        mark.fill(u32::MAX);
+        // R A: row c is the union of the rows of `a` of the fine nodes in row c of R;
         // R A P: row c is the union of the rows of P of the columns of row c of R A.
-        let (mut ptr, mut idx, mut diag) = (vec![0], Vec::new(), Vec::with_capacity(n_coarse));
-        for c in 0..n_coarse {
-            cols.clear();
-            for s in ra.row(c) {
-                let j = ra.idx[s] as usize;
-                for &d in &p.idx[p.row(j)] {
-                    if mark[d as usize] != c as u32 {
-                        mark[d as usize] = c as u32;
-                        cols.push(d);
-                    }
-                }
-            }
-            cols.sort_unstable();
-            let base = idx.len();
-            idx.extend_from_slice(&cols);
-            diag.push(base + cols.binary_search(&(c as u32)).expect("diagonal"));
-            ptr.push(idx.len());
-        }
+        let ra = product_pattern((&r.ptr, &r.idx), (&a.ptr, &a.idx), a.n());
+        let rap = product_pattern((&ra.ptr, &ra.idx), (&p.ptr, &p.idx), n_coarse);
+        let diag = (0..n_coarse)
+            .map(|c| rap.ptr[c] + rap.idx[rap.row(c)].binary_search(&(c as u32)).expect("diagonal"))
+            .collect();
+        let Csr { ptr, idx } = rap;
         let members = Gather::new(agg, n_coarse);
         (Self { p, p_slot, rt, rt_slot, pt, pt_from, r, r_from, ra, members }, Pattern { ptr, idx, diag })
     }
@@ -698,43 +690,47 @@ fn smoothed_coarsen(
     let (p, rt) = (&tv.p, &tv.rt);
     update_rows(&mut tv.pt, |s, v| *v = p[sm.pt_from[s] as usize]);
     update_rows(&mut tv.r, |s, v| *v = rt[sm.r_from[s] as usize]);
-    // R A, by coarse rows: each row summed in a dense accumulator over the fine columns.
-    let r = &tv.r;
+    // R A, then (R A) P, by coarse rows, each row summed in a dense accumulator.
+    let r = (&sm.r.ptr[..], &sm.r.idx[..], &tv.r[..]);
+    let a_rows = (&pa.ptr[..], &pa.idx[..], a);
     for_row_halves(&sm.ra.ptr, &mut tv.ra, split, accs, |rows, out, acc| {
-        let base = sm.ra.ptr[rows.start];
-        for c in rows {
-            for s in sm.r.row(c) {
-                let (i, rv) = (sm.r.idx[s] as usize, r[s]);
-                for k in pa.ptr[i]..pa.ptr[i + 1] {
-                    acc[pa.idx[k] as usize] += rv * a[k];
-                }
-            }
-            for t in sm.ra.row(c) {
-                let j = sm.ra.idx[t] as usize;
-                out[t - base] = acc[j];
-                acc[j] = 0.0;
-            }
-        }
+        product_rows(r, a_rows, (&sm.ra.ptr, &sm.ra.idx), rows, out, acc)
     });
-    // (R A) P, by coarse rows, over the coarse columns.
-    let (ra, p) = (&tv.ra, &tv.p);
+    let (ra, p) = ((&sm.ra.ptr[..], &sm.ra.idx[..], &tv.ra[..]), (&sm.p.ptr[..], &sm.p.idx[..], &tv.p[..]));
     for_row_halves(&coarse_pattern.ptr, coarse, split, accs, |rows, out, acc| {
-        let base = coarse_pattern.ptr[rows.start];
-        for c in rows {
-            for t in sm.ra.row(c) {
-                let (j, v) = (sm.ra.idx[t] as usize, ra[t]);
-                for m in sm.p.row(j) {
-                    acc[sm.p.idx[m] as usize] += v * p[m];
-                }
-            }
-            for e in coarse_pattern.ptr[c]..coarse_pattern.ptr[c + 1] {
-                let d = coarse_pattern.idx[e] as usize;
-                out[e - base] = acc[d];
-                acc[d] = 0.0;
-            }
-        }
+        product_rows(ra, p, (&coarse_pattern.ptr, &coarse_pattern.idx), rows, out, acc)
     });
     (np, nr)
+}
+
+/// A borrowed compressed-row matrix: `(ptr, idx, numbers)`.
+type RowsRef<'a> = (&'a [usize], &'a [u32], &'a [f64]);
+
+/// Rows `rows` of the product `X Y` on its pattern `c` (`(ptr, idx)`), into `out` (the
+/// numbers from row `rows.start` on): each row summed in the dense accumulator `acc`
+/// (zeros, left so) in the order of the entries of `X` and of `Y`.
+fn product_rows(
+    x: RowsRef<'_>,
+    y: RowsRef<'_>,
+    c: (&[usize], &[u32]),
+    rows: std::ops::Range<usize>,
+    out: &mut [f64],
+    acc: &mut [f64],
+) {
+    let base = c.0[rows.start];
+    for i in rows {
+        for s in x.0[i]..x.0[i + 1] {
+            let (j, xv) = (x.1[s] as usize, x.2[s]);
+            for k in y.0[j]..y.0[j + 1] {
+                acc[y.1[k] as usize] += xv * y.2[k];
+            }
+        }
+        for t in c.0[i]..c.0[i + 1] {
+            let d = c.1[t] as usize;
+            out[t - base] = acc[d];
+            acc[d] = 0.0;
+        }
+    }
 }
 
 /// `f(rows, numbers of those rows, accumulator)` over the rows of a compressed-row layout
