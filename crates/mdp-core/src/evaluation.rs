@@ -7,7 +7,7 @@ use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use crate::features::dot;
-use crate::multilevel::{Hierarchy, Numeric, SPLIT_MIN, Side};
+use crate::multilevel::{Hierarchy, Numeric, SPLIT_MIN, Side, smoothed_for};
 use crate::{Features, MdpError, Mixture, Policy, Result, Reward, TabularMdp};
 
 /// Exact evaluation of the policies of one MDP.
@@ -241,11 +241,13 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 /// The same systems as [`Evaluator`], `(I - gamma P_pi^T) d = D` and
 /// `(I - gamma P_pi) v = r_pi`, solved by restarted GMRES preconditioned with an
 /// aggregation multigrid (Gauss-Seidel smoothing; the aggregates and every level's
-/// sparsity pattern are built once per MDP in [`IterativeEvaluator::new`], only the
-/// numbers are filled in per policy): plain aggregation and a W-cycle below 2^17
-/// states, smoothed aggregation (with candidates relaxed for each policy) and a V-cycle
-/// from there, where its set-up pays. The work per solve is close to linear in the
-/// number of transitions, where a sparse LU grows faster and needs much more memory.
+/// sparsity pattern are built once per MDP, by the first solve that needs them, only
+/// the numbers are filled in per policy): the visitation on smoothed aggregation (with
+/// candidates relaxed for each policy) and a V-cycle; the values on plain aggregation
+/// and a W-cycle below 2^17 states, whose set-up is cheaper, and on smoothed
+/// aggregation from there, where its set-up pays. The work per solve is close to linear
+/// in the number of transitions, where a sparse LU grows faster and needs much more
+/// memory.
 ///
 /// # What the answer guarantees
 /// Let `x` be the answer and `rho` its true residual, recomputed at the end.
@@ -271,9 +273,18 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 #[derive(Debug)]
 pub struct IterativeEvaluator<'m> {
     mdp: &'m TabularMdp,
+    /// The systems on the plain and on the smoothed hierarchy, each made on first use.
+    stages: [Option<Stage<'m>>; 2],
+    policy: Option<Policy>,
+}
+
+/// One hierarchy of the MDP with the current policy's numbers on it.
+#[derive(Debug)]
+struct Stage<'m> {
     hierarchy: &'m Hierarchy,
     numeric: Numeric,
-    policy: Option<Policy>,
+    /// Whether `numeric` holds the current policy (filled in by its first solve).
+    assembled: bool,
 }
 
 /// An answer of [`IterativeEvaluator`] with its certificate.
@@ -292,12 +303,11 @@ pub struct Certified {
 }
 
 impl<'m> IterativeEvaluator<'m> {
-    /// An evaluator of `mdp`, on its aggregation hierarchy (patterns that do not depend
-    /// on the policy), which the first evaluator of an MDP builds and the others share.
+    /// An evaluator of `mdp`, on its aggregation hierarchies (patterns that do not depend
+    /// on the policy), which the first evaluator of an MDP to need one builds and the
+    /// others share.
     pub fn new(mdp: &'m TabularMdp) -> Self {
-        let hierarchy = mdp.hierarchy();
-        let numeric = Numeric::new(hierarchy);
-        Self { mdp, hierarchy, numeric, policy: None }
+        Self { mdp, stages: [None, None], policy: None }
     }
 
     /// The MDP this evaluator belongs to.
@@ -305,15 +315,17 @@ impl<'m> IterativeEvaluator<'m> {
         self.mdp
     }
 
-    /// Number of nodes on each level of the hierarchy, finest (the states) first.
+    /// Number of nodes on each level of the visitation's hierarchy, finest (the states)
+    /// first.
     pub fn level_sizes(&self) -> Vec<usize> {
-        self.hierarchy.sizes()
+        self.mdp.hierarchy(smoothed_for(self.mdp.n_states(), Side::Visitation)).sizes()
     }
 
-    /// Fills in the systems of `policy` on every level; the solves below then refer to it.
+    /// Makes `policy` the current one: the solves below refer to it. Its systems are
+    /// filled in on every level of a hierarchy by the first solve that needs them.
     pub fn set_policy(&mut self, policy: &Policy) -> Result<()> {
         check_policy(self.mdp, policy)?;
-        self.numeric.assemble(self.hierarchy, self.mdp, policy);
+        self.stages.iter_mut().flatten().for_each(|stage| stage.assembled = false);
         self.policy = Some(policy.clone());
         Ok(())
     }
@@ -396,8 +408,18 @@ impl<'m> IterativeEvaluator<'m> {
         let Some(policy) = self.policy.as_ref() else {
             return Err(MdpError::NoData("policy of the iterative evaluator (call set_policy first)"));
         };
-        self.numeric.prepare(self.hierarchy, side);
-        let (h, gamma) = (self.hierarchy, self.mdp.gamma());
+        let mdp = self.mdp;
+        let smoothed = smoothed_for(mdp.n_states(), side);
+        let stage = self.stages[usize::from(smoothed)].get_or_insert_with(|| {
+            let hierarchy = mdp.hierarchy(smoothed);
+            Stage { hierarchy, numeric: Numeric::new(hierarchy), assembled: false }
+        });
+        let (h, gamma, numeric) = (stage.hierarchy, mdp.gamma(), &mut stage.numeric);
+        if !stage.assembled {
+            numeric.assemble(h, mdp, policy);
+            stage.assembled = true;
+        }
+        numeric.prepare(h, side);
         let norm = |r: &[f64]| match side {
             Side::Visitation => r.iter().map(|v| v.abs()).sum::<f64>(),
             Side::Values => r.iter().fold(0.0f64, |m, v| m.max(v.abs())),
@@ -407,26 +429,35 @@ impl<'m> IterativeEvaluator<'m> {
             Side::Values => tolerance * b.iter().fold(0.0f64, |m, v| m.max(v.abs())),
         };
         let mut r = vec![0.0; b.len()];
-        self.numeric.residual0(h, side, b, &x, &mut r);
+        numeric.residual0(h, side, b, &x, &mut r);
         let mut residual = norm(&r);
         let mut iterations = 0;
         // GMRES works in the 2-norm; aim at the 2-norm that the certificate's norm would
         // have with the current ratio of norms, and tighten after a miss.
         let mut ratio = norm2(&r) / residual.max(f64::MIN_POSITIVE);
         let limit = cap.unwrap_or(ITERATIVE_MAX_ITERATIONS);
-        while residual > target && iterations < limit {
+        // A cycle that broke down (a zero coarse diagonal, on an MDP unlike any
+        // measured) would leave NaN behind: `met` is false on NaN, so such a solve goes
+        // to the sparse LU, or, capped, back to its start (zero).
+        let met = |residual: f64| residual <= target;
+        while !met(residual) && residual.is_finite() && iterations < limit {
             let target2 = 0.5 * target * ratio;
-            iterations += self.numeric.gmres(h, 0, side, b, &mut x, target2, limit - iterations);
-            self.numeric.residual0(h, side, b, &x, &mut r);
+            iterations += numeric.gmres(h, 0, side, b, &mut x, target2, limit - iterations);
+            numeric.residual0(h, side, b, &x, &mut r);
             residual = norm(&r);
             ratio = (norm2(&r) / residual.max(f64::MIN_POSITIVE)).min(ratio * 0.5);
         }
+        if !residual.is_finite() && cap.is_some() {
+            x.fill(0.0);
+            numeric.residual0(h, side, b, &x, &mut r);
+            residual = norm(&r);
+        }
         let mut exact_fallback = false;
-        if residual > target && cap.is_none() {
+        if !met(residual) && cap.is_none() {
             let evaluator = Evaluator::new(self.mdp)?;
             let system = evaluator.factorize(policy)?;
             x = system.solve(b, side == Side::Values);
-            self.numeric.residual0(h, side, b, &x, &mut r);
+            numeric.residual0(h, side, b, &x, &mut r);
             residual = norm(&r);
             exact_fallback = true;
         }
@@ -534,35 +565,86 @@ mod tests {
         assert!(levels.windows(2).all(|w| w[1] < w[0]), "{levels:?}");
     }
 
-    /// The evaluators of one MDP, and of its clones, share one hierarchy, built by the
-    /// first; its answers do not depend on which evaluator built it.
-    #[test]
-    fn evaluators_of_one_mdp_share_its_hierarchy() {
-        let mdp = grid(30, 0.3, 0.99);
-        let policy = random_policy(&mdp, 3, false);
-        let mut first = IterativeEvaluator::new(&mdp);
-        first.set_policy(&policy).unwrap();
-        let d = first.visitation(1e-10, None).unwrap().solution;
-        let clone = mdp.clone();
-        let (second, third) = (IterativeEvaluator::new(&mdp), IterativeEvaluator::new(&clone));
-        assert!(std::ptr::eq(first.hierarchy, second.hierarchy));
-        assert!(std::ptr::eq(first.hierarchy, third.hierarchy));
-        let fresh_mdp = grid(30, 0.3, 0.99);
-        let mut fresh = IterativeEvaluator::new(&fresh_mdp);
-        assert!(!std::ptr::eq(first.hierarchy, fresh.hierarchy));
-        fresh.set_policy(&policy).unwrap();
-        let e = fresh.visitation(1e-10, None).unwrap().solution;
-        assert!(d.iter().zip(&e).all(|(a, b)| a.to_bits() == b.to_bits()));
+    /// The hierarchy a solve of `side` ran on.
+    fn ran_on<'m>(evaluator: &IterativeEvaluator<'m>, side: Side) -> &'m Hierarchy {
+        let smoothed = smoothed_for(evaluator.mdp.n_states(), side);
+        evaluator.stages[usize::from(smoothed)].as_ref().expect("a solve of that side").hierarchy
     }
 
-    /// From 2^17 states the hierarchy is smoothed aggregation (and its sweeps split in
-    /// two halves): the same certificates against the LU.
+    /// The evaluators of one MDP, and of its clones, share its two hierarchies (the
+    /// visitation's, the values'), built by the first to need each; the answers do not
+    /// depend on which evaluator built them.
+    #[test]
+    fn evaluators_of_one_mdp_share_its_hierarchies() {
+        let mdp = grid(30, 0.3, 0.99);
+        let policy = random_policy(&mdp, 3, false);
+        let reward: Vec<f64> = (0..mdp.n_states()).map(|s| (s % 7) as f64 - 3.0).collect();
+        let solve = |mdp| {
+            let mut evaluator = IterativeEvaluator::new(mdp);
+            evaluator.set_policy(&policy).unwrap();
+            let d = evaluator.visitation(1e-10, None).unwrap().solution;
+            let v = evaluator.values_for(&reward, 1e-10, None).unwrap().solution;
+            (evaluator, [d, v])
+        };
+        let (first, answers) = solve(&mdp);
+        let clone = mdp.clone();
+        let fresh_mdp = grid(30, 0.3, 0.99);
+        let ((second, _), (third, _), (fresh, fresh_answers)) = (solve(&mdp), solve(&clone), solve(&fresh_mdp));
+        for side in [Side::Visitation, Side::Values] {
+            assert!(std::ptr::eq(ran_on(&first, side), ran_on(&second, side)));
+            assert!(std::ptr::eq(ran_on(&first, side), ran_on(&third, side)));
+            assert!(!std::ptr::eq(ran_on(&first, side), ran_on(&fresh, side)));
+        }
+        for (a, b) in answers.iter().zip(&fresh_answers) {
+            assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+        // Below 2^17 states the two sides run on two hierarchies: smoothed aggregation
+        // for the visitation, plain for the values.
+        assert!(ran_on(&first, Side::Visitation).smoothed());
+        assert!(!ran_on(&first, Side::Values).smoothed());
+    }
+
+    /// Every visitation, and from 2^17 states the values too, run on smoothed
+    /// aggregation (from 2^17 its sweeps split in two halves): the same certificates
+    /// against the LU.
     #[test]
     fn smoothed_aggregation_matches_the_lu_on_a_large_grid() {
         let mdp = grid(363, 0.3, 0.99);
-        assert!(mdp.n_states() >= crate::multilevel::SPLIT_MIN);
-        assert!(IterativeEvaluator::new(&mdp).hierarchy.smoothed());
-        assert!(!IterativeEvaluator::new(&grid(50, 0.3, 0.99)).hierarchy.smoothed());
+        let n = mdp.n_states();
+        assert!(n >= crate::multilevel::SPLIT_MIN);
+        assert!(smoothed_for(n, Side::Values) && smoothed_for(n, Side::Visitation));
+        let below = crate::multilevel::SMOOTHED_MIN_STATES - 1;
+        assert!(!smoothed_for(below, Side::Values) && smoothed_for(below, Side::Visitation));
+        for (seed, stochastic) in [(1, false), (2, true)] {
+            check_against_lu(&mdp, &random_policy(&mdp, seed, stochastic), 1e-10);
+        }
+        assert!(mdp.hierarchy(true).smoothed());
+    }
+
+    /// States that no other state reaches (here absorbing ones, alone in their
+    /// aggregates) have zero relaxed candidates; the smoothed hierarchy gives their
+    /// aggregates the ones vector instead, so that no coarse diagonal is zero (which
+    /// made the highway MDP's visitations NaN).
+    #[test]
+    fn absorbing_states_keep_the_smoothed_hierarchy_sound() {
+        let base = grid(50, 0.3, 0.99);
+        let (n, absorbing) = (base.n_states(), 7);
+        let mut transitions = Vec::new();
+        for s in 0..n {
+            for a in 0..4 {
+                let block = base.block(s);
+                for (&next, &p) in block.successors.iter().zip(block.row(a)) {
+                    transitions.push(Transition { state: s, action: a, next_state: next as usize, probability: p });
+                }
+            }
+        }
+        for s in n..n + absorbing {
+            for a in 0..4 {
+                transitions.push(Transition { state: s, action: a, next_state: s, probability: 1.0 });
+            }
+        }
+        let total = n + absorbing;
+        let mdp = TabularMdp::new(total, 4, 0.99, vec![1.0 / total as f64; total], transitions).unwrap();
         for (seed, stochastic) in [(1, false), (2, true)] {
             check_against_lu(&mdp, &random_policy(&mdp, seed, stochastic), 1e-10);
         }

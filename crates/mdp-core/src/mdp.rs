@@ -72,18 +72,21 @@ pub struct TabularMdp {
     offsets: Vec<usize>,
     successors: Vec<u32>,
     probabilities: Vec<f64>,
-    /// The multigrid's aggregation hierarchy, built on first use and shared by every
-    /// [`crate::IterativeEvaluator`] of this MDP (it does not depend on the policy).
+    /// The multigrid's aggregation hierarchies (plain and smoothed), each built on first
+    /// use and shared by every [`crate::IterativeEvaluator`] of this MDP (they do not
+    /// depend on the policy).
     hierarchy: HierarchyCache,
 }
 
-/// A lazily built [`Hierarchy`]; a clone of the MDP shares it.
+/// Lazily built [`Hierarchy`]s, plain aggregation first, smoothed second; a clone of the
+/// MDP shares them.
 #[derive(Clone, Default)]
-struct HierarchyCache(std::sync::OnceLock<std::sync::Arc<Hierarchy>>);
+struct HierarchyCache([std::sync::OnceLock<std::sync::Arc<Hierarchy>>; 2]);
 
 impl std::fmt::Debug for HierarchyCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(if self.0.get().is_some() { "HierarchyCache(built)" } else { "HierarchyCache(empty)" })
+        let built = |i: usize| if self.0[i].get().is_some() { "built" } else { "empty" };
+        write!(f, "HierarchyCache(plain: {}, smoothed: {})", built(0), built(1))
     }
 }
 
@@ -236,9 +239,10 @@ impl TabularMdp {
         &self.initial
     }
 
-    /// The multigrid hierarchy of this MDP, built on the first call (by any evaluator).
-    pub(crate) fn hierarchy(&self) -> &Hierarchy {
-        self.hierarchy.0.get_or_init(|| std::sync::Arc::new(Hierarchy::new(self)))
+    /// The multigrid hierarchy of this MDP with plain or smoothed aggregation, built on
+    /// the first call (by any evaluator).
+    pub(crate) fn hierarchy(&self, smoothed: bool) -> &Hierarchy {
+        self.hierarchy.0[usize::from(smoothed)].get_or_init(|| std::sync::Arc::new(Hierarchy::new(self, smoothed)))
     }
 
     /// The successor block of `state` (see [`SuccessorBlock`]).

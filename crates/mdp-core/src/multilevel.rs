@@ -7,15 +7,19 @@
 //! of its graph. Per policy only numbers are filled in: level 0 from the MDP, the
 //! coarser levels from it, the coarsest level factorised densely. Two ways to coarsen:
 //!
-//! - below [`SMOOTHED_MIN_STATES`] states, plain aggregation: the coarse pattern is that
-//!   of `Q^T A Q` for the piecewise-constant prolongation `Q`, each coarse entry the sum
-//!   of its precomputed fine entries (the Galerkin product of a piecewise-constant `Q` is
-//!   a sum over blocks); since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both
-//!   systems. A W-cycle ([`COARSE_CYCLES`] cycles of the level below per coarse problem)
-//!   with the finest correction scaled by [`OVER_CORRECTION`].
-//! - from [`SMOOTHED_MIN_STATES`] states, smoothed aggregation ([`Smoothed`]:
-//!   Petrov-Galerkin, with per-policy relaxed candidates), whose per-policy set-up pays
-//!   only there; one hierarchy again serves both systems. A V-cycle.
+//! - plain aggregation: the coarse pattern is that of `Q^T A Q` for the
+//!   piecewise-constant prolongation `Q`, each coarse entry the sum of its precomputed
+//!   fine entries (the Galerkin product of a piecewise-constant `Q` is a sum over
+//!   blocks); since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems. A
+//!   W-cycle ([`COARSE_CYCLES`] cycles of the level below per coarse problem) with the
+//!   finest correction scaled by [`OVER_CORRECTION`].
+//! - smoothed aggregation ([`Smoothed`]: Petrov-Galerkin, with per-policy relaxed
+//!   candidates); one hierarchy again serves both systems. A V-cycle.
+//!
+//! [`smoothed_for`] says which one a solve uses: smoothed aggregation for every
+//! visitation, and for the values from [`SMOOTHED_MIN_STATES`] states; below, the
+//! values (value iteration's rough Newton steps) are solved on plain aggregation, whose
+//! set-up is cheaper. An MDP may so have both hierarchies, each built once.
 //!
 //! The transposed numbers are copied only when a visitation solve needs them. The
 //! cycle preconditions restarted flexible GMRES: on each level, [`SWEEPS`] Gauss-Seidel
@@ -217,14 +221,25 @@ struct Smoothed {
 /// instead of about 14 s; 0.8 was no faster than 1 (docs/performance.md).
 const SMOOTHING_WEIGHT: f64 = 1.0;
 
-/// MDPs of at least this many states get the smoothed-aggregation hierarchy; smaller
-/// ones plain aggregation. Measured on the IRL loop (docs/performance.md): at 1024 x
-/// 1024 it takes the loop's visitation solves from 26-29 GMRES iterations to 17-19 and
-/// ten iterations of the loop from 50.0-50.8 s to 44.1-44.8 s; at 128 x 128 from 19.2
-/// to 12.8 on average, but there its per-policy set-up costs more than that saves (1.41
-/// s against 1.28 s for the whole run, with a serial prototype). Equal to
-/// [`SPLIT_MIN`]: none of the figures' MDPs is that large.
-const SMOOTHED_MIN_STATES: usize = SPLIT_MIN;
+/// From this many states the values' systems are solved on the smoothed-aggregation
+/// hierarchy too; below, on plain aggregation (see [`smoothed_for`]). Measured on the
+/// IRL loop (docs/performance.md): at 1024 x 1024 smoothed aggregation takes the rough
+/// Newton steps of value iteration from 6.2 GMRES iterations to 4.2 on average and,
+/// with the visitations, ten iterations of the loop from 50.0-50.8 s to 44.1-44.8 s; at
+/// 128 x 128 (3.7 Newton steps per plan, 4.1 iterations each on plain aggregation) its
+/// per-policy set-up costs more than it saves. Equal to [`SPLIT_MIN`].
+pub(crate) const SMOOTHED_MIN_STATES: usize = SPLIT_MIN;
+
+/// Whether a solve of `side` on an MDP of `n_states` states runs on the smoothed
+/// hierarchy. The visitation always does: an IRL iteration solves one visitation per
+/// policy, and smoothed aggregation takes the loop's visitations at 128 x 128 from 19.2
+/// GMRES iterations to 12.8 on average, at 1024 x 1024 from 26-29 to 17-19, which pays
+/// for its set-up at every size measured. The values (value iteration's Newton steps,
+/// several rough solves per plan, each on a policy of its own) from
+/// [`SMOOTHED_MIN_STATES`] states.
+pub(crate) fn smoothed_for(n_states: usize, side: Side) -> bool {
+    side == Side::Visitation || n_states >= SMOOTHED_MIN_STATES
+}
 
 /// Symmetric Gauss-Seidel sweeps that relax the level-0 candidates (PyAMG's default is
 /// four; at 1024 x 1024 two gave 15-17 visitation iterations instead of 17-19, but four
@@ -358,7 +373,9 @@ pub(crate) struct Hierarchy {
 }
 
 impl Hierarchy {
-    pub(crate) fn new(mdp: &TabularMdp) -> Self {
+    /// The hierarchy of `mdp`, by smoothed aggregation if `smoothed`, else by plain
+    /// aggregation (see [`smoothed_for`] for which one a solve uses).
+    pub(crate) fn new(mdp: &TabularMdp, smoothed: bool) -> Self {
         let n = mdp.n_states();
         let mut ptr = Vec::with_capacity(n + 1);
         let mut idx = Vec::with_capacity(mdp.n_successor_entries() + n);
@@ -382,7 +399,6 @@ impl Hierarchy {
             ptr.push(idx.len());
             starts.push(slots.len());
         }
-        let smoothed = n >= SMOOTHED_MIN_STATES;
         let mut levels = vec![Level::new(Pattern { ptr, idx, diag })];
         loop {
             let depth = levels.len();
@@ -850,7 +866,22 @@ impl Numeric {
                     }
                 }
             }
-            let a = &self.a[l];
+            let a = &mut self.a[l];
+            if l > 0 && h.levels[l - 1].smoothed.is_some() {
+                // A coarse node whose smoothed restriction or prolongation vanishes has
+                // a zero row or column, and a zero diagonal: an aggregate of states that
+                // no other state reaches has a zero relaxed candidate for `A^T` (their
+                // rows of `A^T` are the diagonal alone; the highway MDP has hundreds of
+                // such aggregates), and an aggregate of absorbing states, whose rows
+                // the smoother solves exactly, zero smoothed columns. A diagonal of 1
+                // keeps such a node at zero instead of dividing by zero. Plain
+                // aggregation's coarse diagonals are at least 1 - gamma per member.
+                for &k in &level.a.diag {
+                    if a[k] == 0.0 {
+                        a[k] = 1.0;
+                    }
+                }
+            }
             for (d, &k) in self.inv_diag[l].iter_mut().zip(&level.a.diag) {
                 *d = 1.0 / a[k];
             }
