@@ -322,11 +322,15 @@ impl<'m> IterativeEvaluator<'m> {
     }
 
     /// Makes `policy` the current one: the solves below refer to it. Its systems are
-    /// filled in on every level of a hierarchy by the first solve that needs them.
+    /// filled in on every level of a hierarchy by the first solve that needs them (the
+    /// current policy set again keeps them, as policy iteration does when it evaluates
+    /// a policy tightly after roughly).
     pub fn set_policy(&mut self, policy: &Policy) -> Result<()> {
         check_policy(self.mdp, policy)?;
-        self.stages.iter_mut().flatten().for_each(|stage| stage.assembled = false);
-        self.policy = Some(policy.clone());
+        if self.policy.as_ref() != Some(policy) {
+            self.stages.iter_mut().flatten().for_each(|stage| stage.assembled = false);
+            self.policy = Some(policy.clone());
+        }
         Ok(())
     }
 
@@ -602,6 +606,32 @@ mod tests {
         // for the visitation, plain for the values.
         assert!(ran_on(&first, Side::Visitation).smoothed());
         assert!(!ran_on(&first, Side::Values).smoothed());
+    }
+
+    /// Setting the current policy again keeps its assembled numbers; another policy
+    /// discards them; the answers are the same either way.
+    #[test]
+    fn setting_the_current_policy_again_keeps_its_numbers() {
+        let mdp = grid(30, 0.3, 0.99);
+        let (a, b) = (random_policy(&mdp, 3, false), random_policy(&mdp, 4, true));
+        let mut evaluator = IterativeEvaluator::new(&mdp);
+        let assembled = |e: &IterativeEvaluator<'_>| e.stages.iter().flatten().map(|s| s.assembled).collect::<Vec<_>>();
+        let visitation = |e: &mut IterativeEvaluator<'_>, p: &Policy| {
+            e.set_policy(p).unwrap();
+            e.visitation(1e-10, None).unwrap().solution
+        };
+        let first = visitation(&mut evaluator, &a);
+        evaluator.set_policy(&a).unwrap();
+        assert_eq!(assembled(&evaluator), [true]);
+        let again = visitation(&mut evaluator, &a);
+        evaluator.set_policy(&b).unwrap();
+        assert_eq!(assembled(&evaluator), [false]);
+        let other = visitation(&mut evaluator, &b);
+        let back = visitation(&mut evaluator, &a);
+        assert!(first != other);
+        for d in [&again, &back] {
+            assert!(first.iter().zip(d).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
     }
 
     /// Every visitation, and from 2^17 states the values too, run on smoothed
