@@ -651,10 +651,11 @@ mod tests {
         assert!(mdp.hierarchy(true).smoothed());
     }
 
-    /// States that no other state reaches (here absorbing ones, alone in their
-    /// aggregates) have zero relaxed candidates; the smoothed hierarchy gives their
-    /// aggregates the ones vector instead, so that no coarse diagonal is zero (which
-    /// made the highway MDP's visitations NaN).
+    /// Absorbing states that no other state reaches, alone in their aggregates, get
+    /// zero smoothed columns (the smoother solves their rows exactly), hence zero
+    /// coarse rows, columns and diagonals; the smoothed hierarchy sets such a diagonal
+    /// to 1 (without that, the cycle divided by zero, as it did on the highway MDP,
+    /// whose unreached states have zero relaxed candidates for `A^T`).
     #[test]
     fn absorbing_states_keep_the_smoothed_hierarchy_sound() {
         let base = grid(50, 0.3, 0.99);
