@@ -874,8 +874,9 @@ impl Numeric {
                 // rows of `A^T` are the diagonal alone; the highway MDP has hundreds of
                 // such aggregates), and an aggregate of absorbing states, whose rows
                 // the smoother solves exactly, zero smoothed columns. A diagonal of 1
-                // keeps such a node at zero instead of dividing by zero. Plain
-                // aggregation's coarse diagonals are at least 1 - gamma per member.
+                // replaces the division by zero; with a zero row, as in both cases, the
+                // node's correction stays zero. Plain aggregation's coarse diagonals
+                // are at least 1 - gamma per member.
                 for &k in &level.a.diag {
                     if a[k] == 0.0 {
                         a[k] = 1.0;
