@@ -635,10 +635,11 @@ impl TransferValues {
 }
 
 /// Fills in the smoothed transfers of `level` (numbers `a`, candidates `bp` for `A` and
-/// `br` for `A^T`) and the next level's numbers `coarse` (pattern `coarse_pattern`);
-/// returns the next level's candidates. Every number is summed in a fixed order; from
-/// [`SPLIT_MIN`] fine nodes the rows go in two halves on two rayon tasks (each with
-/// its own accumulator of `accs`: zeros, at least as long as the level, left so).
+/// `br` for `A^T`) and the next level's numbers `coarse` (pattern `coarse_pattern`, with
+/// no zero diagonal); returns the next level's candidates. Every number is summed in a
+/// fixed order; from [`SPLIT_MIN`] fine nodes the rows go in two halves on two rayon
+/// tasks (each with its own accumulator of `accs`: zeros, at least as long as the
+/// level, left so).
 #[allow(clippy::too_many_arguments)]
 fn smoothed_coarsen(
     level: &Level,
@@ -716,6 +717,19 @@ fn smoothed_coarsen(
     for_row_halves(&coarse_pattern.ptr, coarse, split, accs, |rows, out, acc| {
         product_rows(ra, p, (&coarse_pattern.ptr, &coarse_pattern.idx), rows, out, acc)
     });
+    // A coarse node whose smoothed restriction or prolongation vanishes has a zero row
+    // or column, and a zero diagonal: an aggregate of states that no other state reaches
+    // has a zero relaxed candidate for `A^T` (their rows of `A^T` are the diagonal alone;
+    // the highway MDP has hundreds of such aggregates), and an aggregate of absorbing
+    // states, whose rows the smoother solves exactly, zero smoothed columns. A diagonal
+    // of 1 replaces the division by zero; with a zero row, as in both cases, the node's
+    // correction stays zero. (Plain aggregation's coarse diagonals are at least 1 - gamma
+    // per member.)
+    for &k in &coarse_pattern.diag {
+        if coarse[k] == 0.0 {
+            coarse[k] = 1.0;
+        }
+    }
     (np, nr)
 }
 
@@ -866,23 +880,7 @@ impl Numeric {
                     }
                 }
             }
-            let a = &mut self.a[l];
-            if l > 0 && h.levels[l - 1].smoothed.is_some() {
-                // A coarse node whose smoothed restriction or prolongation vanishes has
-                // a zero row or column, and a zero diagonal: an aggregate of states that
-                // no other state reaches has a zero relaxed candidate for `A^T` (their
-                // rows of `A^T` are the diagonal alone; the highway MDP has hundreds of
-                // such aggregates), and an aggregate of absorbing states, whose rows
-                // the smoother solves exactly, zero smoothed columns. A diagonal of 1
-                // replaces the division by zero; with a zero row, as in both cases, the
-                // node's correction stays zero. Plain aggregation's coarse diagonals
-                // are at least 1 - gamma per member.
-                for &k in &level.a.diag {
-                    if a[k] == 0.0 {
-                        a[k] = 1.0;
-                    }
-                }
-            }
+            let a = &self.a[l];
             for (d, &k) in self.inv_diag[l].iter_mut().zip(&level.a.diag) {
                 *d = 1.0 / a[k];
             }
