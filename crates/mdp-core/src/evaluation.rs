@@ -7,7 +7,7 @@ use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 use crate::features::dot;
-use crate::multilevel::{Hierarchy, Numeric, SPLIT_MIN, Side, smoothed_for};
+use crate::multilevel::{Hierarchy, Numeric, OVER_CORRECTIONS, SPLIT_MIN, Side, smoothed_for};
 use crate::{Features, MdpError, Mixture, Policy, Result, Reward, TabularMdp};
 
 /// Exact evaluation of the policies of one MDP.
@@ -245,7 +245,16 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 /// the numbers are filled in per policy): the visitation on smoothed aggregation (with
 /// candidates relaxed for each policy) and a V-cycle; the values on plain aggregation
 /// and a W-cycle below 2^17 states, whose set-up is cheaper, and on smoothed
-/// aggregation from there, where its set-up pays. The work per solve is close to linear
+/// aggregation from there, where its set-up pays. The W-cycle's finest coarse
+/// correction is scaled by 1.5, which suits diffuse dynamics such as the gridworld's,
+/// unless the evaluator's first values solve on plain aggregation does not meet its
+/// target with it within 15 iterations (the cap of value iteration's rough Newton
+/// steps): that solve then runs again with the correction unscaled, and keeps that if
+/// it meets the target or gets closer (nearly deterministic dynamics such as the
+/// highway's, where 1.5 stalls and every Newton step of `highway learn` ran into its
+/// cap). So the values that an evaluator gives may depend on the first values system
+/// it solved (a fresh evaluator asked the same questions in the same order gives
+/// the same numbers); its visitations do not. The work per solve is close to linear
 /// in the number of transitions, where a sparse LU grows faster and needs much more
 /// memory.
 ///
@@ -266,10 +275,12 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 /// the sparse LU of [`Evaluator`] instead, and the bound is that of its residual
 /// ([`IterativeEvaluator::values_capped`] alone stops at its own cap instead).
 ///
-/// Everything runs in a fixed order: the same inputs give the same numbers, on one
-/// thread or more. Small systems are solved on the calling thread; from 2^17 states the
-/// levels are swept and combined as two fixed halves on rayon's pool (a solve called
-/// from outside the pool moves onto one of its threads).
+/// Everything runs in a fixed order: the same inputs in the same order give the same
+/// numbers, on one thread or more. Small systems are solved on the calling thread; from
+/// 2^13 states the levels (those whose halves are weakly coupled) are swept and
+/// combined as two fixed halves on rayon's pool (a solve called from outside the pool
+/// moves onto one of its threads, with a helper task that keeps another worker ready
+/// for the halves).
 #[derive(Debug)]
 pub struct IterativeEvaluator<'m> {
     mdp: &'m TabularMdp,
@@ -285,6 +296,9 @@ struct Stage<'m> {
     numeric: Numeric,
     /// Whether `numeric` holds the current policy (filled in by its first solve).
     assembled: bool,
+    /// Whether the coarse correction's scaling on plain aggregation was chosen (by the
+    /// first solve on this stage, see [`OVER_CORRECTIONS`]).
+    scaling_chosen: bool,
 }
 
 /// An answer of [`IterativeEvaluator`] with its certificate.
@@ -385,10 +399,13 @@ impl<'m> IterativeEvaluator<'m> {
     /// rather than a job injected from outside and waited for (with value iteration's
     /// sweeps moved likewise, the 30 projection iterations of the 512 x 512 gridworld
     /// took 27.6 s instead of 31.8 s, and those of the million-state run 136 s instead of
-    /// 151 s; docs/performance.md). The numbers are the same, only the threads differ.
+    /// 151 s; docs/performance.md). A helper task spins on `rayon::yield_now` meanwhile
+    /// ([`crate::on_pool_with_helper`]), so that the halves, tasks of tens of
+    /// microseconds, are taken at once rather than after waking a sleeping worker. The
+    /// numbers are the same, only the threads differ.
     fn solve(&mut self, side: Side, b: &[f64], x: Vec<f64>, tolerance: f64, cap: Option<usize>) -> Result<Certified> {
         if b.len() >= SPLIT_MIN && rayon::current_thread_index().is_none() {
-            return rayon::scope(|_| self.solve_here(side, b, x, tolerance, cap));
+            return crate::on_pool_with_helper(|| self.solve_here(side, b, x, tolerance, cap));
         }
         self.solve_here(side, b, x, tolerance, cap)
     }
@@ -398,7 +415,7 @@ impl<'m> IterativeEvaluator<'m> {
         &mut self,
         side: Side,
         b: &[f64],
-        mut x: Vec<f64>,
+        x: Vec<f64>,
         tolerance: f64,
         cap: Option<usize>,
     ) -> Result<Certified> {
@@ -416,7 +433,7 @@ impl<'m> IterativeEvaluator<'m> {
         let smoothed = smoothed_for(mdp.n_states(), side);
         let stage = self.stages[usize::from(smoothed)].get_or_insert_with(|| {
             let hierarchy = mdp.hierarchy(smoothed);
-            Stage { hierarchy, numeric: Numeric::new(hierarchy), assembled: false }
+            Stage { hierarchy, numeric: Numeric::new(hierarchy), assembled: false, scaling_chosen: smoothed }
         });
         let (h, gamma, numeric) = (stage.hierarchy, mdp.gamma(), &mut stage.numeric);
         if !stage.assembled {
@@ -432,25 +449,62 @@ impl<'m> IterativeEvaluator<'m> {
             Side::Visitation => tolerance * b.iter().map(|v| v.abs()).sum::<f64>(),
             Side::Values => tolerance * b.iter().fold(0.0f64, |m, v| m.max(v.abs())),
         };
-        let mut r = vec![0.0; b.len()];
-        numeric.residual0(h, side, b, &x, &mut r);
-        let mut residual = norm(&r);
-        let mut iterations = 0;
-        // GMRES works in the 2-norm; aim at the 2-norm that the certificate's norm would
-        // have with the current ratio of norms, and tighten after a miss.
-        let mut ratio = norm2(&r) / residual.max(f64::MIN_POSITIVE);
         let limit = cap.unwrap_or(ITERATIVE_MAX_ITERATIONS);
         // A cycle that broke down (a zero coarse diagonal, on an MDP unlike any
         // measured) would leave NaN behind: `met` is false on NaN, so such a solve goes
         // to the sparse LU, or, capped, back to its start (zero).
         let met = |residual: f64| residual <= target;
-        while !met(residual) && residual.is_finite() && iterations < limit {
-            let target2 = 0.5 * target * ratio;
-            iterations += numeric.gmres(h, 0, side, b, &mut x, target2, limit - iterations);
+        let mut r = vec![0.0; b.len()];
+        let mut iterate = |numeric: &mut Numeric, mut x: Vec<f64>, limit: usize| {
             numeric.residual0(h, side, b, &x, &mut r);
-            residual = norm(&r);
-            ratio = (norm2(&r) / residual.max(f64::MIN_POSITIVE)).min(ratio * 0.5);
-        }
+            let mut residual = norm(&r);
+            let mut iterations = 0;
+            // GMRES works in the 2-norm; aim at the 2-norm that the certificate's norm
+            // would have with the current ratio of norms, and tighten after a miss.
+            let mut ratio = norm2(&r) / residual.max(f64::MIN_POSITIVE);
+            while !met(residual) && residual.is_finite() && iterations < limit {
+                let target2 = 0.5 * target * ratio;
+                iterations += numeric.gmres(h, 0, side, b, &mut x, target2, limit - iterations);
+                numeric.residual0(h, side, b, &x, &mut r);
+                residual = norm(&r);
+                ratio = (norm2(&r) / residual.max(f64::MIN_POSITIVE)).min(ratio * 0.5);
+            }
+            Run { x, residual, iterations }
+        };
+        let Run { mut x, mut residual, iterations } = if stage.scaling_chosen {
+            iterate(numeric, x, limit)
+        } else {
+            // The first values solve on plain aggregation runs with the scalings of the
+            // coarse correction in turn, for at most `SCALING_PROBE` iterations each,
+            // until one meets the target, and keeps that one; if none does, the one
+            // that got closest (the first on a tie), which then solves again from the
+            // start up to the solve's own limit (so that the answer is that of a solve
+            // with the kept scaling alone). A scaling that stalls would make every
+            // capped solve (the rough Newton steps) useless, and every uncapped one end
+            // in the LU.
+            stage.scaling_chosen = true;
+            let probe = limit.min(SCALING_PROBE);
+            let closeness = |run: &Run| if run.residual.is_nan() { f64::INFINITY } else { run.residual };
+            let mut best: Option<(f64, Run)> = None;
+            for scaling in OVER_CORRECTIONS {
+                numeric.over_correction = scaling;
+                let run = iterate(numeric, x.clone(), probe);
+                let done = met(run.residual);
+                if done || best.as_ref().is_none_or(|(_, b)| closeness(&run) < closeness(b)) {
+                    best = Some((scaling, run));
+                }
+                if done {
+                    break;
+                }
+            }
+            let (scaling, run) = best.expect("at least one scaling");
+            numeric.over_correction = scaling;
+            if met(run.residual) || !run.residual.is_finite() || run.iterations >= limit {
+                run
+            } else {
+                iterate(numeric, x, limit)
+            }
+        };
         if !residual.is_finite() && cap.is_some() {
             x.fill(0.0);
             numeric.residual0(h, side, b, &x, &mut r);
@@ -467,6 +521,20 @@ impl<'m> IterativeEvaluator<'m> {
         }
         Ok(Certified { solution: x, residual, error_bound: residual / (1.0 - gamma), iterations, exact_fallback })
     }
+}
+
+/// Iterations that the first values solve on plain aggregation gives each scaling of
+/// the coarse correction before it chooses one (see [`OVER_CORRECTIONS`]): the cap of
+/// value iteration's rough Newton steps, whose solves are the ones a stalling scaling
+/// makes useless.
+const SCALING_PROBE: usize = 15;
+
+/// Where one run of GMRES got: the iterate, its residual (in the certificate's norm) and
+/// the inner iterations it took.
+struct Run {
+    x: Vec<f64>,
+    residual: f64,
+    iterations: usize,
 }
 
 fn check_length(what: &'static str, got: usize, expected: usize) -> Result<()> {
@@ -635,7 +703,7 @@ mod tests {
     }
 
     /// Every visitation, and from 2^17 states the values too, run on smoothed
-    /// aggregation (from 2^17 its sweeps split in two halves): the same certificates
+    /// aggregation (from 2^13 its sweeps split in two halves): the same certificates
     /// against the LU.
     #[test]
     fn smoothed_aggregation_matches_the_lu_on_a_large_grid() {
@@ -716,6 +784,59 @@ mod tests {
         let again = a.visitation(1e-9, None).unwrap();
         assert_eq!(first.solution, again.solution);
         assert_eq!(first.iterations, again.iterations);
+    }
+
+    /// The first values solve on plain aggregation keeps the scaling 1.5 of the coarse
+    /// correction if it meets the target within the probe's 15 iterations, else the
+    /// unscaled correction if that meets it or gets closer: a capped first solve's answer
+    /// is, to the bit, the answer of a solve with the kept scaling alone, an uncapped
+    /// first solve makes the same choice and goes on to the target without the LU, and
+    /// later solves keep the choice. With the cap of value iteration's Newton steps (15
+    /// iterations to `1e-2`), 1.5 meets the target on a diffuse grid (slip 0.3), and on
+    /// a nearly deterministic one (slip 0.02) it does not, where 1 gets closer.
+    #[test]
+    fn the_first_values_solve_keeps_a_coarse_scaling_that_converges() {
+        for (mdp, seed, kept) in [(grid(40, 0.3, 0.99), 5, 1.5), (grid(40, 0.02, 0.99), 6, 1.0)] {
+            let policy = random_policy(&mdp, seed, false);
+            let r: Vec<f64> = (0..mdp.n_states()).map(|s| ((s * 7919) % 13) as f64 / 13.0 - 0.5).collect();
+            let (tolerance, cap) = (1e-2, 15);
+            let mut chosen = IterativeEvaluator::new(&mdp);
+            chosen.set_policy(&policy).unwrap();
+            let first = chosen.values_capped(&r, tolerance, cap).unwrap();
+            let scaling = chosen.stages[0].as_ref().unwrap().numeric.over_correction;
+            assert_eq!(scaling.to_bits(), f64::to_bits(kept), "slip of grid {seed}");
+            // Each scaling alone, on a fresh evaluator whose choice is made for it.
+            let alone: Vec<Certified> = OVER_CORRECTIONS
+                .iter()
+                .map(|&s| {
+                    let mut e = IterativeEvaluator::new(&mdp);
+                    e.set_policy(&policy).unwrap();
+                    e.values_capped(&r, tolerance, 1).unwrap();
+                    let stage = e.stages[0].as_mut().unwrap();
+                    (stage.numeric.over_correction, stage.scaling_chosen) = (s, true);
+                    e.values_capped(&r, tolerance, cap).unwrap()
+                })
+                .collect();
+            let target = tolerance * r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let k = OVER_CORRECTIONS.iter().position(|&s| s.to_bits() == scaling.to_bits()).unwrap();
+            assert_eq!(first.solution, alone[k].solution);
+            assert_eq!(first.iterations, alone[k].iterations);
+            // What made the choice: 1.5 met the target, or it did not and 1 got closer.
+            match k {
+                0 => assert!(alone[0].residual <= target),
+                _ => assert!(alone[0].residual > target && alone[1].residual < alone[0].residual),
+            }
+            // An uncapped first solve chooses the same, and needs no LU.
+            let mut uncapped = IterativeEvaluator::new(&mdp);
+            uncapped.set_policy(&policy).unwrap();
+            let v = uncapped.values_for(&r, tolerance, None).unwrap();
+            assert_eq!(uncapped.stages[0].as_ref().unwrap().numeric.over_correction.to_bits(), scaling.to_bits());
+            assert!(!v.exact_fallback && v.residual <= target, "grid {seed}: {} after {}", v.residual, v.iterations);
+            // A later solve keeps it.
+            chosen.set_policy(&random_policy(&mdp, seed + 10, false)).unwrap();
+            chosen.values_capped(&r, tolerance, cap).unwrap();
+            assert_eq!(chosen.stages[0].as_ref().unwrap().numeric.over_correction.to_bits(), scaling.to_bits());
+        }
     }
 
     /// The transposed matrices of the visitation are filled in lazily, once per policy:

@@ -66,3 +66,25 @@ pub use policy::{Mixture, Policy};
 pub use rollout::{
     Trajectory, empirical_feature_expectations, epsilon_horizon, sample_trajectories, sample_trajectory,
 };
+
+/// Runs `f` on rayon's pool with a helper task that keeps the pool's other workers
+/// awake, calling `rayon::yield_now` until `f` returns, so that the two-half joins of
+/// the sweeps (tasks of tens of microseconds) are stolen at once instead of waking a
+/// sleeping worker each time. The numbers do not depend on it: the halves are fixed by
+/// the size. Call it from outside the pool only.
+#[doc(hidden)]
+pub fn on_pool_with_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    rayon::scope(|s| {
+        s.spawn(|_| {
+            while !stop.load(std::sync::atomic::Ordering::Acquire) {
+                if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        let result = f();
+        stop.store(true, std::sync::atomic::Ordering::Release);
+        result
+    })
+}

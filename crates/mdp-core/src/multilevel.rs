@@ -12,7 +12,8 @@
 //!   fine entries (the Galerkin product of a piecewise-constant `Q` is a sum over
 //!   blocks); since `Q^T A^T Q = (Q^T A Q)^T`, one hierarchy serves both systems. A
 //!   W-cycle ([`COARSE_CYCLES`] cycles of the level below per coarse problem) with the
-//!   finest correction scaled by [`OVER_CORRECTION`].
+//!   finest correction scaled by one of [`OVER_CORRECTIONS`] (the first, unless the
+//!   evaluator's first values solve does not converge with it).
 //! - smoothed aggregation ([`Smoothed`]: Petrov-Galerkin, with per-policy relaxed
 //!   candidates); one hierarchy again serves both systems. A V-cycle.
 //!
@@ -57,12 +58,18 @@ const SWEEPS: usize = 2;
 /// with two (over-correcting every level; 18 at 128 x 128 as below), for a cycle that
 /// costs about 1.3x as much (the levels shrink about 4.5x each; docs/performance.md).
 const COARSE_CYCLES: usize = 2;
-/// Scaling of the finest level's coarse correction. Piecewise-constant prolongation
-/// undershoots smooth errors; measured on the 128 x 128 gridworld, 1.5 saved about 15%
-/// of the iterations. Only on the finest level: with 1.5 on every level of the W-cycle,
-/// some solves on the highway MDP (nearly deterministic, cyclic dynamics) ran into the
-/// 600 iterations of the LU fallback, and Table 1 took 313 s instead of 86 s.
-const OVER_CORRECTION: f64 = 1.5;
+/// The scalings of the finest level's coarse correction on plain aggregation, the
+/// preferred first. Piecewise-constant prolongation undershoots smooth errors: on the
+/// 128 x 128 gridworld (diffuse dynamics) 1.5 saved about 15% of the iterations. On the
+/// highway MDP (nearly deterministic, cyclic dynamics) it overshoots: every rough
+/// Newton step of `highway learn` ran into its cap of 15 iterations short of its
+/// tolerance, and some uncapped solves stalled for 600 iterations, where the
+/// unscaled correction (1) converges. So the [`crate::IterativeEvaluator`] keeps 1.5
+/// unless its first values solve on this hierarchy misses the target with it within 15
+/// iterations; then that solve runs again unscaled, and the evaluator keeps whichever
+/// met the target or got closer. Only on the finest level: with 1.5 on every level of
+/// the W-cycle, Table 1 took 313 s instead of 86 s.
+pub(crate) const OVER_CORRECTIONS: [f64; 2] = [1.5, 1.0];
 
 /// A compressed sparse row pattern with the position of each diagonal entry.
 #[derive(Debug, Clone)]
@@ -206,6 +213,9 @@ struct Level {
     /// For a split sweep (from [`SPLIT_MIN`] nodes), the entries of the other half that
     /// each half reads, in `a` and in `at` (see [`CrossBand`]).
     bands: [CrossBand; 2],
+    /// Whether the sweeps split this level in two halves: from [`SPLIT_MIN`] nodes, if
+    /// at most [`SPLIT_MAX_CROSSING`] of its entries join the two halves.
+    split: bool,
     /// `a` and `at` padded to one width, where that pays (see [`Padded`]).
     padded: [Option<Padded>; 2],
     /// Slot in `a` of each entry of `at` (so the transpose is a gather).
@@ -290,8 +300,8 @@ const SMOOTHING_WEIGHT: f64 = 1.0;
 /// Newton steps of value iteration from 6.2 GMRES iterations to 4.2 on average and,
 /// with the visitations, ten iterations of the loop from 50.0-50.8 s to 44.1-44.8 s; at
 /// 128 x 128 (3.7 Newton steps per plan, 4.1 iterations each on plain aggregation) its
-/// per-policy set-up costs more than it saves. Equal to [`SPLIT_MIN`].
-pub(crate) const SMOOTHED_MIN_STATES: usize = SPLIT_MIN;
+/// per-policy set-up costs more than it saves.
+pub(crate) const SMOOTHED_MIN_STATES: usize = 1 << 17;
 
 /// Whether a solve of `side` on an MDP of `n_states` states runs on the smoothed
 /// hierarchy. The visitation always does: an IRL iteration solves one visitation per
@@ -409,10 +419,16 @@ impl Level {
         let (at, from_t) = a.transpose();
         let bands = [CrossBand::new(&a), CrossBand::new(&at)];
         let padded = [Padded::new(&a), Padded::new(&at)];
+        let (n, mid) = (a.n(), a.n() / 2);
+        let crossing = (0..n)
+            .map(|i| a.idx[a.ptr[i]..a.ptr[i + 1]].iter().filter(|&&j| (i < mid) != ((j as usize) < mid)).count())
+            .sum::<usize>();
+        let split = n >= SPLIT_MIN && crossing as f64 <= SPLIT_MAX_CROSSING * a.idx.len() as f64;
         Self {
             a,
             at,
             bands,
+            split,
             padded,
             from_t,
             agg: Vec::new(),
@@ -675,6 +691,9 @@ pub(crate) struct Numeric {
     krylov: Krylov,
     /// The numbers of each level's smoothed transfers (empty for plain aggregation).
     transfer: Vec<TransferValues>,
+    /// The scaling of the finest level's coarse correction on plain aggregation, one of
+    /// [`OVER_CORRECTIONS`] (the first until set).
+    pub(crate) over_correction: f64,
     /// Zeros, as long as level 0 (empty for plain aggregation): the accumulators of the
     /// smoothed transfers' sparse products (the second for a split).
     accs: [Vec<f64>; 2],
@@ -882,6 +901,7 @@ impl Numeric {
                 .map(|l| Work { x: vec![0.0; l.n()], b: vec![0.0; l.n()], r: vec![0.0; l.n()], shadow: Vec::new() })
                 .collect(),
             krylov: Krylov::default(),
+            over_correction: OVER_CORRECTIONS[0],
             transfer: h
                 .levels
                 .iter()
@@ -1078,7 +1098,7 @@ impl Numeric {
         let inv = &self.inv_diag[l];
         let n = h.levels[l].n();
         with_rows!(self.rows(h, l, side), |m| {
-            if n < SPLIT_MIN {
+            if !h.levels[l].split {
                 for sweep in 0..sweeps {
                     sweep_rows(m, inv, b, x, 0, n, forward == (sweep % 2 == 0));
                 }
@@ -1143,7 +1163,7 @@ impl Numeric {
         match smoothed {
             None => {
                 let agg = &h.levels[l].agg;
-                let scale = if l == 0 { OVER_CORRECTION } else { 1.0 };
+                let scale = if l == 0 { self.over_correction } else { 1.0 };
                 update_rows(x, |i, xi| *xi += scale * cx[agg[i] as usize]);
             }
             Some((sm, tv)) => {
@@ -1277,14 +1297,20 @@ impl Krylov {
 }
 
 /// Vectors of at least this many entries are swept, multiplied and combined as two
-/// halves on two rayon tasks (below it the tasks cost more than they save). The halves
-/// depend only on the length, so the numbers do not depend on the number of threads.
-/// 2^17 rather than value iteration's 2^18 states: the W-cycle visits level 1 twice per
-/// cycle, and at 1024 x 1024 (level 1 of 175,104 nodes) splitting it took the
-/// issue's million-state run from 156 s to 146 s; at 2^15 and 2^16 the 256 x 256 runs
-/// were slower (both measured with plain aggregation, before smoothed aggregation
-/// took over from 2^17 states).
-pub(crate) const SPLIT_MIN: usize = 1 << 17;
+/// halves on two rayon tasks (levels only if their halves are weakly coupled, see
+/// [`SPLIT_MAX_CROSSING`]). The halves depend only on the length, so the numbers do not
+/// depend on the number of threads. With a worker waiting for the halves
+/// ([`crate::on_pool_with_helper`]) a task costs little: from 2^13 (with value
+/// iteration's sweeps from 2^13 too) the 30 projection iterations of the 128 x 128
+/// gridworld took 0.88 s against 1.005 s, those of 512 x 512 18.2 s against 21.6 s
+/// (docs/performance.md). Without it, a join woke a sleeping worker each time, and 2^17
+/// was best.
+pub(crate) const SPLIT_MIN: usize = 1 << 13;
+
+/// Most share of a level's entries that join its two halves for its sweeps to be split:
+/// the halves' block Jacobi weakens the smoother where they are strongly coupled (the
+/// highway's level 0: a third of its entries; the gridworld's: 0.3%).
+const SPLIT_MAX_CROSSING: f64 = 0.01;
 
 /// `out[i] = f(i)` for every `i`, on two halves when `out` is long.
 fn fill_rows(out: &mut [f64], f: impl Fn(usize) -> f64 + Sync) {
