@@ -311,6 +311,8 @@ pub struct Certified {
     /// `residual / (1 - gamma)`: a bound on `||d - d*||_1` or `||v - v*||_inf`.
     pub error_bound: f64,
     /// Inner GMRES iterations (each one multigrid cycle); 0 if the warm start was accepted as it was.
+    /// For an evaluator's first values solve, those of the run it kept (not the probes
+    /// of the coarse scalings that it set aside).
     pub iterations: usize,
     /// Whether the sparse LU had to be used.
     pub exact_fallback: bool,
