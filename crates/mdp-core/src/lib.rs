@@ -71,20 +71,41 @@ pub use rollout::{
 /// awake, calling `rayon::yield_now` until `f` returns, so that the two-half joins of
 /// the sweeps (tasks of tens of microseconds) are stolen at once instead of waking a
 /// sleeping worker each time. The numbers do not depend on it: the halves are fixed by
-/// the size. Call it from outside the pool only.
+/// the size. Call it from outside the pool only. If `f` panics, the helper stops too
+/// and the panic goes on to the caller (the scope waits for its tasks first).
 #[doc(hidden)]
 pub fn on_pool_with_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    let stop = std::sync::atomic::AtomicBool::new(false);
+    use std::sync::atomic::{AtomicBool, Ordering};
+    /// Tells the helper to stop when dropped, on return or on unwinding.
+    struct StopOnDrop<'a>(&'a AtomicBool);
+    impl Drop for StopOnDrop<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
+    let stop = AtomicBool::new(false);
     rayon::scope(|s| {
         s.spawn(|_| {
-            while !stop.load(std::sync::atomic::Ordering::Acquire) {
+            while !stop.load(Ordering::Acquire) {
                 if rayon::yield_now() != Some(rayon::Yield::Executed) {
                     std::hint::spin_loop();
                 }
             }
         });
-        let result = f();
-        stop.store(true, std::sync::atomic::Ordering::Release);
-        result
+        let _stop = StopOnDrop(&stop);
+        f()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    /// The helper stops when the work returns and when it panics: a panic reaches the
+    /// caller instead of leaving the scope waiting on the spinning task forever.
+    #[test]
+    fn the_helper_stops_on_return_and_on_panic() {
+        assert_eq!(crate::on_pool_with_helper(|| rayon::join(|| 1, || 2)), (1, 2));
+        let caught = std::panic::catch_unwind(|| crate::on_pool_with_helper(|| panic!("inside the solve")));
+        let message = caught.expect_err("the panic should reach the caller");
+        assert_eq!(message.downcast_ref::<&str>(), Some(&"inside the solve"));
+    }
 }
