@@ -420,10 +420,12 @@ impl Level {
         let bands = [CrossBand::new(&a), CrossBand::new(&at)];
         let padded = [Padded::new(&a), Padded::new(&at)];
         let (n, mid) = (a.n(), a.n() / 2);
-        let crossing = (0..n)
-            .map(|i| a.idx[a.ptr[i]..a.ptr[i + 1]].iter().filter(|&&j| (i < mid) != ((j as usize) < mid)).count())
-            .sum::<usize>();
-        let split = n >= SPLIT_MIN && crossing as f64 <= SPLIT_MAX_CROSSING * a.idx.len() as f64;
+        let crossing = || {
+            (0..n)
+                .map(|i| a.idx[a.ptr[i]..a.ptr[i + 1]].iter().filter(|&&j| (i < mid) != ((j as usize) < mid)).count())
+                .sum::<usize>()
+        };
+        let split = n >= SPLIT_MIN && crossing() as f64 <= SPLIT_MAX_CROSSING * a.idx.len() as f64;
         Self {
             a,
             at,

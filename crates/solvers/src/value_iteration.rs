@@ -50,7 +50,7 @@ impl ValueIteration {
         warm: Option<&[f64]>,
         mut accelerator: Option<&mut IterativeEvaluator<'_>>,
     ) -> Result<Plan> {
-        if mdp.n_states() >= POOL_MIN_STATES && rayon::current_thread_index().is_none() {
+        if mdp.n_states() >= SPLIT_MIN_STATES && rayon::current_thread_index().is_none() {
             return mdp_core::on_pool_with_helper(|| self.solve(mdp, kernel, scale, warm, accelerator));
         }
         let (n, gamma) = (mdp.n_states(), mdp.gamma());
@@ -140,19 +140,17 @@ const CORRECTION_MAX_ITERATIONS: usize = 15;
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
 pub const ACCELERATION_MIN_STATES: usize = 4096;
 
-/// MDPs of at least this many states are solved on a thread of rayon's pool, with a
-/// helper task that keeps another worker ready (`mdp_core::on_pool_with_helper`): the
-/// two-half tasks of the sweeps and of the multigrid are then cheap joins within the
-/// pool, not jobs injected from outside and waited for. The numbers are the same, only
-/// the threads differ.
-const POOL_MIN_STATES: usize = 1 << 13;
-
 /// Chains of updates interleaved by [`sweep`].
 const LANES: usize = 2;
 
 /// MDPs of at least this many states are swept (and checked) as two blocks of states
 /// on two rayon tasks; below it the tasks cost more than they save (with a worker kept
-/// ready for them, `mdp_core::on_pool_with_helper`; without it, 2^18 was best).
+/// ready for them; without it, 2^18 was best). From this size a solve called from
+/// outside rayon's pool runs on one of its threads, with a helper task that keeps
+/// another worker ready (`mdp_core::on_pool_with_helper`): the two-half tasks of the
+/// sweeps and of the multigrid's Newton steps are then cheap joins within the pool, not
+/// jobs injected from outside and waited for. The numbers are the same, only the
+/// threads differ.
 pub const SPLIT_MIN_STATES: usize = 1 << 13;
 
 /// In-place Gauss-Seidel sweeps, as two blocks of states on two rayon tasks from
