@@ -277,7 +277,7 @@ pub const ITERATIVE_MAX_ITERATIONS: usize = 600;
 ///
 /// Everything runs in a fixed order: the same inputs in the same order give the same
 /// numbers, on one thread or more. Small systems are solved on the calling thread; from
-/// 2^13 states the levels (those whose halves are weakly coupled) are swept and
+/// 2^11 states (or nodes) the levels (those whose halves are weakly coupled) are swept and
 /// combined as two fixed halves on rayon's pool (a solve called from outside the pool
 /// moves onto one of its threads, with a helper task that keeps another worker ready
 /// for the halves).
@@ -705,7 +705,7 @@ mod tests {
     }
 
     /// Every visitation, and from 2^17 states the values too, run on smoothed
-    /// aggregation (from 2^13 its sweeps split in two halves): the same certificates
+    /// aggregation (from 2^11 its sweeps split in two halves): the same certificates
     /// against the LU.
     #[test]
     fn smoothed_aggregation_matches_the_lu_on_a_large_grid() {

@@ -1304,15 +1304,19 @@ impl Krylov {
 /// depend on the number of threads. With a worker waiting for the halves
 /// ([`crate::on_pool_with_helper`]) a task costs little: from 2^13 (with value
 /// iteration's sweeps from 2^13 too) the 30 projection iterations of the 128 x 128
-/// gridworld took 0.88 s against 1.005 s, those of 512 x 512 18.2 s against 21.6 s
-/// (docs/performance.md). Without it, a join woke a sleeping worker each time, and 2^17
-/// was best.
-pub(crate) const SPLIT_MIN: usize = 1 << 13;
+/// gridworld took 0.88 s against 1.005 s, those of 512 x 512 18.2 s against 21.6 s;
+/// from 2^11, which also splits the first coarse level of the gridworld (2752 nodes)
+/// and the vectors of the highway's (6655), 0.87 s against 0.91 s, and `highway learn`
+/// 3.24 s against 3.45 s (docs/performance.md). Without the helper, a join woke a
+/// sleeping worker each time, and 2^17 was best.
+pub(crate) const SPLIT_MIN: usize = 1 << 11;
 
 /// Most share of a level's entries that join its two halves for its sweeps to be split:
 /// the halves' block Jacobi weakens the smoother where they are strongly coupled (the
-/// highway's level 0: a third of its entries; the gridworld's: 0.3%).
-const SPLIT_MAX_CROSSING: f64 = 0.01;
+/// highway's level 0: a third of its entries; the gridworld's: 0.3%). At 2% rather
+/// than 1% the 128 x 128 gridworld's smoothed level 1 (1.4%) splits too: the 30
+/// projection iterations took 0.835-0.845 s against 0.86-0.875 s (docs/performance.md).
+const SPLIT_MAX_CROSSING: f64 = 0.02;
 
 /// `out[i] = f(i)` for every `i`, on two halves when `out` is long.
 fn fill_rows(out: &mut [f64], f: impl Fn(usize) -> f64 + Sync) {

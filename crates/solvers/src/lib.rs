@@ -76,14 +76,14 @@
 //! On MDPs with at least [`ACCELERATION_MIN_STATES`] states, every 16 sweeps a check is
 //! forced, and a failed check is followed by a rough Newton (policy iteration) step
 //! instead of the lower-bound shift: `V <- V + e` with `e` an approximate solution, to a
-//! relative residual of 1e-2 or for at most 15 GMRES iterations, whichever comes first,
+//! relative residual of 0.15 or for at most 15 GMRES iterations, whichever comes first,
 //! of `(I - gamma P_pi) e = T V - V` for the greedy `pi` (so that `V + e` approximates
 //! `V^pi`), by [`mdp_core::IterativeEvaluator::values_capped`]'s aggregation-multigrid
 //! GMRES. Gauss-Seidel sweeps remove local errors quickly but the value levels of whole
 //! regions (each basin that the greedy policy stays in) only at
 //! about the rate `gamma`; the Newton step moves those at once. On the 128 x 128
-//! gridworld with the IRL loop's rewards this cut the sweeps from about 380 to about 70
-//! (3.7 Newton steps of about 4 GMRES iterations per plan, measured with the W-cycle).
+//! gridworld with the IRL loop's rewards this cut the sweeps from about 380 to about 78
+//! (4.1 Newton steps of about 2.5 GMRES iterations per plan, measured with the W-cycle).
 //! Nothing in the certificate changes: the run still stops only at a Jacobi check that
 //! passes the rule above, so the guarantees are the same; `iterations` counts sweeps
 //! and checks (not the multigrid's inner iterations). [`Planner::prepare`] builds the
