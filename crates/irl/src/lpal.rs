@@ -28,7 +28,9 @@
 //! answer is accepted only if Clarabel reports `Solved` or `AlmostSolved` *and* the
 //! bracket is narrower than [`LpalConfig::certificate_tolerance`]; if it is not, the LP
 //! is solved once more with Clarabel's gap and feasibility tolerances at 1e-11 (its
-//! defaults are 1e-8) before the answer is refused.
+//! defaults are 1e-8). If that bracket is still too wide, the second answer is returned
+//! with `converged: false` and its bracket, as the iterative methods return an answer
+//! short of their target.
 //!
 //! # Size
 //! `|S| |A| + 1` variables, `|S|` equality rows, `k + |S| |A|` inequality rows; the
@@ -100,7 +102,11 @@ pub struct LpalSolution {
 /// weights see [`with_complements`](crate::with_complements).
 ///
 /// Errors if the inputs do not fit, or if Clarabel's status is not `Solved` /
-/// `AlmostSolved` or the bracket is too wide ([`IrlError::Solver`], naming the status).
+/// `AlmostSolved` ([`IrlError::Solver`], naming the status). A solution whose bracket
+/// stays wider than [`LpalConfig::certificate_tolerance`] after the refined second solve
+/// comes back with `converged: false` (`game_value` holds its bracket): on one of
+/// Figure 4's 200 `(instance, m)` pairs Clarabel stopped `AlmostSolved` twice with a
+/// bracket of 1.7e-6 against the 1e-6 asked for.
 pub fn lpal(mdp: &TabularMdp, features: &Features, mu_expert: &[f64], config: &LpalConfig) -> Result<BeyondOutcome> {
     Ok(lpal_solution(mdp, features, mu_expert, config)?.outcome)
 }
@@ -123,7 +129,8 @@ const REFINED_TOLERANCE: f64 = 1e-11;
 
 /// [`lpal_attempt`], and if its bracket is too wide, once more with Clarabel's tolerances
 /// at [`REFINED_TOLERANCE`]: on a Figure 4 instance (16,384 states, 64 features) the
-/// default tolerances left a bracket of 2.5e-6 against the 1e-6 asked for.
+/// default tolerances left a bracket of 2.5e-6 against the 1e-6 asked for. The second
+/// answer is returned uncertified (`converged: false`) if its bracket is too wide too.
 fn lpal_with(
     mdp: &TabularMdp,
     features: &Features,
@@ -140,8 +147,7 @@ fn lpal_with(
     match lpal_attempt(mdp, features, mu_expert, config, settings)? {
         Attempt::Certified(solution) => Ok(solution),
         Attempt::Wide(_) => match lpal_attempt(mdp, features, mu_expert, config, refined)? {
-            Attempt::Certified(solution) => Ok(solution),
-            Attempt::Wide(why) => Err(IrlError::Solver { problem: PROBLEM, status: why, iteration: None }),
+            Attempt::Certified(solution) | Attempt::Wide(solution) => Ok(solution),
         },
     }
 }
@@ -149,8 +155,8 @@ fn lpal_with(
 /// What one solve of the LP gave.
 enum Attempt {
     Certified(LpalSolution),
-    /// Solved, but the bracket is wider than the tolerance (the message says so).
-    Wide(String),
+    /// Solved, but the bracket is wider than the tolerance: `converged` is false.
+    Wide(LpalSolution),
 }
 
 fn lpal_attempt(
@@ -252,12 +258,10 @@ fn lpal_attempt(
     let backup = solvers::bellman_backup(mdp, &features.reward(&w)?, values)?;
     let upper = (1.0 - gamma) * (dot(mdp.initial(), values) - dot(&w, mu_expert)) + backup.residual_max;
     let gap = upper - lower;
-    if gap.is_nan() || gap > config.certificate_tolerance {
-        return Ok(Attempt::Wide(format!(
-            "{status} with game-value bracket [{lower:e}, {upper:e}] wider than {:e}",
-            config.certificate_tolerance
-        )));
+    if gap.is_nan() {
+        return Err(fail(format!("{status} with a NaN game-value bracket")));
     }
+    let certified = gap <= config.certificate_tolerance;
     let visitation = y.iter().map(|v| v / (1.0 - gamma)).collect();
     let outcome = BeyondOutcome {
         method: BeyondMethod::Lpal,
@@ -268,10 +272,11 @@ fn lpal_attempt(
         weights: vec![1.0],
         w,
         iterations: solver_iterations,
-        converged: true,
+        converged: certified,
         game_value: Some(GameValue { lower, upper }),
     };
-    Ok(Attempt::Certified(LpalSolution { visitation, game_value, outcome }))
+    let solution = LpalSolution { visitation, game_value, outcome };
+    Ok(if certified { Attempt::Certified(solution) } else { Attempt::Wide(solution) })
 }
 
 #[cfg(test)]
@@ -312,6 +317,13 @@ mod tests {
         let refined = lpal_with(&mdp, &phi, &[0.3, 0.2], &LpalConfig::default(), rough).unwrap();
         let gv = refined.outcome.game_value.unwrap();
         assert!(gv.upper - gv.lower <= 1e-6, "{gv:?}");
+        assert!(refined.outcome.converged);
+        // A bracket no solve can meet: the refined answer comes back uncertified.
+        let strict = LpalConfig { certificate_tolerance: 1e-300, ..LpalConfig::default() };
+        let uncertified = lpal(&mdp, &phi, &[0.3, 0.2], &strict).unwrap();
+        let gv = uncertified.game_value.unwrap();
+        assert!(!uncertified.converged && gv.upper - gv.lower > 1e-300, "{gv:?}");
+        assert!(gv.lower <= gv.upper + 1e-12 && (gv.lower - refined.game_value).abs() < 1e-6, "{gv:?}");
         let bad = LpalConfig { certificate_tolerance: 0.0, ..LpalConfig::default() };
         assert!(matches!(lpal(&mdp, &phi, &[0.0, 0.0], &bad), Err(IrlError::Config { .. })));
         assert!(matches!(lpal(&mdp, &phi, &[0.0], &LpalConfig::default()), Err(IrlError::Length { .. })));
