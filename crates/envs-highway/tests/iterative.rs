@@ -3,8 +3,9 @@
 //! where the gridworld's diffuse. On the default road (86,515 states) the visitation of
 //! planned policies must be certified by the multigrid itself (no fallback to the sparse
 //! LU after 600 GMRES iterations) and agree with the LU within its certificate, and a
-//! rough values solve (the tolerance of value iteration's Newton steps, uncapped) must
-//! also converge without it. A W-cycle that over-corrected on every level fails this
+//! rough values solve (to `1e-2`, uncapped: the tolerance of value iteration's Newton
+//! steps until they were loosened to 0.15, so stricter than theirs now) must also
+//! converge without it. A W-cycle that over-corrected on every level fails this
 //! test: a rough values solve ran into the fallback (docs/performance.md).
 
 use envs_highway::{HighwayConfig, HighwayMdp};
@@ -36,7 +37,7 @@ fn planned_policies_are_evaluated_without_the_lu_fallback() {
         let error: f64 = d.solution.iter().zip(&d_exact).map(|(a, b)| (a - b).abs()).sum();
         assert!(error <= d.error_bound + 1e-9, "reward {j}: visitation off by {error}, certified {}", d.error_bound);
 
-        // The rough solve of a Newton step of value iteration, on the same policy.
+        // A rough solve like a Newton step of value iteration's (tighter), on the same policy.
         let r = policy_reward(&reward, &plan.policy);
         let v = iterative.values_for(&r, 1e-2, None).unwrap();
         assert!(!v.exact_fallback, "reward {j}: a rough values solve fell back after {} iterations", v.iterations);
