@@ -144,28 +144,21 @@ fn lpal_with(
         tol_feas: REFINED_TOLERANCE,
         ..settings.clone()
     };
-    match lpal_attempt(mdp, features, mu_expert, config, settings)? {
-        Attempt::Certified(solution) => Ok(solution),
-        Attempt::Wide(_) => match lpal_attempt(mdp, features, mu_expert, config, refined)? {
-            Attempt::Certified(solution) | Attempt::Wide(solution) => Ok(solution),
-        },
+    let first = lpal_attempt(mdp, features, mu_expert, config, settings)?;
+    if first.outcome.converged {
+        return Ok(first);
     }
+    lpal_attempt(mdp, features, mu_expert, config, refined)
 }
 
-/// What one solve of the LP gave.
-enum Attempt {
-    Certified(LpalSolution),
-    /// Solved, but the bracket is wider than the tolerance: `converged` is false.
-    Wide(LpalSolution),
-}
-
+/// One solve of the LP; `converged` says whether its bracket is within the tolerance.
 fn lpal_attempt(
     mdp: &TabularMdp,
     features: &Features,
     mu_expert: &[f64],
     config: &LpalConfig,
     settings: DefaultSettings<f64>,
-) -> Result<Attempt> {
+) -> Result<LpalSolution> {
     config.validate()?;
     let k = check_inputs(mdp, features, mu_expert)?;
     let (n, n_actions, gamma) = (mdp.n_states(), mdp.n_actions(), mdp.gamma());
@@ -275,8 +268,7 @@ fn lpal_attempt(
         converged: certified,
         game_value: Some(GameValue { lower, upper }),
     };
-    let solution = LpalSolution { visitation, game_value, outcome };
-    Ok(if certified { Attempt::Certified(solution) } else { Attempt::Wide(solution) })
+    Ok(LpalSolution { visitation, game_value, outcome })
 }
 
 #[cfg(test)]
@@ -313,7 +305,7 @@ mod tests {
             ..DefaultSettings::default()
         };
         let first = lpal_attempt(&mdp, &phi, &[0.3, 0.2], &LpalConfig::default(), rough.clone()).unwrap();
-        assert!(matches!(first, Attempt::Wide(_)), "the rough solve should not be certified");
+        assert!(!first.outcome.converged, "the rough solve should not be certified");
         let refined = lpal_with(&mdp, &phi, &[0.3, 0.2], &LpalConfig::default(), rough).unwrap();
         let gv = refined.outcome.game_value.unwrap();
         assert!(gv.upper - gv.lower <= 1e-6, "{gv:?}");
