@@ -27,7 +27,12 @@
 //! that read whole rows ([`Padded`]), with the same sums. The
 //! cycle preconditions restarted flexible GMRES: on each level, [`SWEEPS`] Gauss-Seidel
 //! sweeps in alternating directions, the coarse correction, [`SWEEPS`] more (exactly, by
-//! a dense LU, at the coarsest). The caller certifies the answer from its true residual.
+//! a dense LU, at the coarsest). A visitation below [`DOWNWIND_MAX_NODES`] nodes sweeps
+//! level 0 instead [`DOWNWIND_SWEEPS`] times before and [`DOWNWIND_SWEEPS`] times after
+//! the coarse correction, every sweep in the policy's downwind order ([`downwind_order`]:
+//! each node before the node its row of `A` leads to most), which carries the
+//! probability flow along whole chains of states per sweep. The caller certifies the
+//! answer from its true residual.
 
 use crate::{Policy, TabularMdp};
 
@@ -52,6 +57,21 @@ const MAX_LEVELS: usize = 16;
 const RESTART: usize = 16;
 /// Gauss-Seidel sweeps before and after each coarse correction (alternating directions).
 const SWEEPS: usize = 2;
+/// Gauss-Seidel sweeps before and after each coarse correction of a visitation solve on
+/// level 0 when it sweeps in downwind order ([`downwind_order`]), all in that order (the
+/// reverse would be upwind). On the 128 x 128 gridworld the IRL loop's 32 visitations
+/// took 404 GMRES iterations with the natural order's two alternating sweeps, 272 with
+/// three downwind ones and 253 with four, for about the same time as three
+/// (docs/performance.md).
+const DOWNWIND_SWEEPS: usize = 3;
+/// Level-0 sizes (nodes) below which a visitation solve sweeps level 0 in downwind
+/// order. The order scatters the sweeps' reads of the matrix and of the iterate: where
+/// they fit in the processor's cache it pays (the visitations of the highway MDP, 86,515
+/// states, took 62 GMRES iterations instead of 415 in `highway learn --iterations 8`,
+/// and those of the 128 x 128 gridworld 272 instead of 404, 15% less time); at 256 x 256
+/// it was even (324 iterations against 456, each 1.3x as long) and at 512 x 512 a loss
+/// (366 against 496, each 1.6x as long).
+const DOWNWIND_MAX_NODES: usize = 1 << 17;
 /// Cycles of the level below that solve each coarse problem: 2, a W-cycle. With one (a
 /// V-cycle) the iterations grew with the number of levels: the IRL loop's visitations
 /// took 24 GMRES iterations at 128 x 128 and about 40 at 1024 x 1024, against 19 and 26
@@ -699,6 +719,14 @@ pub(crate) struct Numeric {
     /// Zeros, as long as level 0 (empty for plain aggregation): the accumulators of the
     /// smoothed transfers' sparse products (the second for a split).
     accs: [Vec<f64>; 2],
+    /// Level 0's nodes in the current policy's downwind order for the visitation's
+    /// sweeps ([`downwind_order`]), filled in by the first visitation solve of a policy
+    /// on a hierarchy of several levels below [`DOWNWIND_MAX_NODES`] nodes; empty
+    /// otherwise (the natural order).
+    downwind: Vec<u32>,
+    /// The start of the second stripe of each half's part of `downwind` (of the whole
+    /// order, first, if level 0 is not split), relative to the part.
+    downwind_splits: [usize; 2],
 }
 
 /// The numbers of [`Smoothed`]'s operators for one policy.
@@ -897,6 +925,8 @@ impl Numeric {
                 .collect(),
             inv_diag: h.levels.iter().map(|l| vec![0.0; l.n()]).collect(),
             lu: None,
+            downwind: Vec::new(),
+            downwind_splits: [0; 2],
             work: h
                 .levels
                 .iter()
@@ -921,6 +951,8 @@ impl Numeric {
     /// Fills in `A = I - gamma P_pi` for `policy` on every level (its transposes are
     /// left to [`Numeric::prepare`]).
     pub(crate) fn assemble(&mut self, h: &Hierarchy, mdp: &TabularMdp, policy: &Policy) {
+        // The previous policy's order; the relaxed candidates below sweep naturally.
+        self.downwind.clear();
         let gamma = h.gamma;
         let level0 = &h.levels[0];
         // Row `s` of level 0 from its state's block; rows in two halves on two rayon
@@ -1021,7 +1053,8 @@ impl Numeric {
     /// into its transpose, once per policy. A values solve needs nothing, so the policies
     /// of value iteration's Newton steps (most of those an IRL iteration assembles) skip
     /// the copy: at 1024 x 1024 an assembly took about 36 ms instead of 69 ms with this
-    /// and the two-half fill of level 0, and a visitation's copy about 11 ms.
+    /// and the two-half fill of level 0, and a visitation's copy about 11 ms. Below
+    /// [`DOWNWIND_MAX_NODES`] nodes the visitation also finds level 0's downwind order.
     pub(crate) fn prepare(&mut self, h: &Hierarchy, side: Side) {
         if side == Side::Values || self.transposed {
             return;
@@ -1034,6 +1067,30 @@ impl Numeric {
         for l in 0..h.levels.len() {
             self.fill_padded(h, l, Side::Visitation);
         }
+        let level0 = &h.levels[0];
+        if h.levels.len() > 1 && level0.n() < DOWNWIND_MAX_NODES {
+            let (p, a, n) = (&level0.a, &self.a[0][..], level0.n());
+            (self.downwind, self.downwind_splits) = if level0.split {
+                // The halves are swept apart: each half's order only follows its own entries.
+                let ((mut first, s1), (second, s2)) =
+                    rayon::join(|| downwind_order(p, a, 0..n / 2), || downwind_order(p, a, n / 2..n));
+                first.extend_from_slice(&second);
+                (first, [s1, s2])
+            } else {
+                let (order, split) = downwind_order(p, a, 0..n);
+                (order, [split, 0])
+            };
+        }
+    }
+
+    /// The sweeps before and after level `l`'s coarse correction.
+    fn sweeps(&self, l: usize, side: Side) -> usize {
+        if self.downwinds(l, side) { DOWNWIND_SWEEPS } else { SWEEPS }
+    }
+
+    /// Whether level `l`'s sweeps of `side` go in the downwind order.
+    fn downwinds(&self, l: usize, side: Side) -> bool {
+        l == 0 && side == Side::Visitation && !self.downwind.is_empty()
     }
 
     /// Copies level `l`'s numbers of `side` into its padded rows, if it has them.
@@ -1099,13 +1156,33 @@ impl Numeric {
     ) {
         let inv = &self.inv_diag[l];
         let n = h.levels[l].n();
+        let band = h.levels[l].bands[side as usize];
+        if self.downwinds(l, side) {
+            // Every sweep downwind; the halves' orders are the two halves of the order.
+            let [s1, s2] = self.downwind_splits;
+            with_rows!(self.rows(h, l, side), |m| {
+                if !h.levels[l].split {
+                    let order = Downwind { nodes: &self.downwind, split: s1 };
+                    (0..sweeps).for_each(|_| sweep_order(m, inv, b, x, &order));
+                } else {
+                    let (first, second) = self.downwind.split_at(n / 2);
+                    let halves = [Downwind { nodes: first, split: s1 }, Downwind { nodes: second, split: s2 }];
+                    sweep_halves(n, x, band, sweeps, shadow, |x, half, _| sweep_order(m, inv, b, x, &halves[half]));
+                }
+            });
+            return;
+        }
         with_rows!(self.rows(h, l, side), |m| {
             if !h.levels[l].split {
                 for sweep in 0..sweeps {
                     sweep_rows(m, inv, b, x, 0, n, forward == (sweep % 2 == 0));
                 }
             } else {
-                sweep_halves(m, n, inv, b, x, h.levels[l].bands[side as usize], sweeps, forward, shadow);
+                let mid = n / 2;
+                sweep_halves(n, x, band, sweeps, shadow, |x, half, sweep| {
+                    let (start, end) = if half == 0 { (0, mid) } else { (mid, n) };
+                    sweep_rows(m, inv, b, x, start, end, forward == (sweep % 2 == 0))
+                });
             }
         });
     }
@@ -1132,7 +1209,8 @@ impl Numeric {
             }
             return;
         }
-        self.smooth(h, l, side, b, x, SWEEPS, true, &mut work[0].shadow);
+        let sweeps = self.sweeps(l, side);
+        self.smooth(h, l, side, b, x, sweeps, true, &mut work[0].shadow);
         let (here, below) = work.split_at_mut(1);
         let r = &mut here[0].r;
         self.residual(h, l, side, b, x, r);
@@ -1179,7 +1257,7 @@ impl Numeric {
         }
         below[0].x = cx;
         below[0].b = cb;
-        self.smooth(h, l, side, b, x, SWEEPS, false, &mut work[0].shadow);
+        self.smooth(h, l, side, b, x, sweeps, false, &mut work[0].shadow);
     }
 
     /// `out = b - M x` at level 0.
@@ -1366,33 +1444,123 @@ fn sweep_rows<M: RowDot>(m: &M, inv: &[f64], b: &[f64], x: &mut [f64], start: us
 
 /// `sweeps` Gauss-Seidel sweeps of [`Numeric::smooth`] as two blocks of rows on two rayon
 /// tasks (the first half in place in `x`, the second in `shadow`), exchanging only the
-/// `band` that the halves read of each other between two sweeps.
-#[allow(clippy::too_many_arguments)]
-fn sweep_halves<M: RowDot>(
-    m: &M,
-    n: usize,
-    inv: &[f64],
-    b: &[f64],
-    x: &mut [f64],
-    band: CrossBand,
-    sweeps: usize,
-    forward: bool,
-    shadow: &mut Vec<f64>,
-) {
+/// `band` that the halves read of each other between two sweeps. `sweep(values, half,
+/// k)` is sweep `k` of the rows of half `half` (0 or 1) of a level of `n` nodes, in place
+/// in `values`.
+fn sweep_halves<F>(n: usize, x: &mut [f64], band: CrossBand, sweeps: usize, shadow: &mut Vec<f64>, sweep: F)
+where
+    F: Fn(&mut [f64], usize, usize) + Sync,
+{
     let CrossBand { lo, hi } = band;
     let mid = n / 2;
     shadow.resize(n, 0.0);
     shadow[lo..].copy_from_slice(&x[lo..]);
-    for sweep in 0..sweeps {
-        if sweep > 0 {
+    for k in 0..sweeps {
+        if k > 0 {
             x[mid..hi].copy_from_slice(&shadow[mid..hi]);
             shadow[lo..mid].copy_from_slice(&x[lo..mid]);
         }
         let other = &mut shadow[..];
-        let forward = forward == (sweep % 2 == 0);
-        rayon::join(|| sweep_rows(m, inv, b, x, 0, mid, forward), || sweep_rows(m, inv, b, other, mid, n, forward));
+        rayon::join(|| sweep(x, 0, k), || sweep(other, 1, k));
     }
     x[mid..].copy_from_slice(&shadow[mid..]);
+}
+
+/// One Gauss-Seidel sweep over the nodes of a [`Downwind`] order, as two interleaved
+/// chains of updates like [`sweep_rows`]: `order[k]` and `order[split + k]` for `k` up
+/// to the shorter stripe's length, then the rest of the longer stripe.
+fn sweep_order<M: RowDot>(m: &M, inv: &[f64], b: &[f64], x: &mut [f64], order: &Downwind<'_>) {
+    let (first, second) = order.nodes.split_at(order.split);
+    for (&i, &j) in first.iter().zip(second) {
+        relax(m, inv, b, x, i as usize);
+        relax(m, inv, b, x, j as usize);
+    }
+    let common = first.len().min(second.len());
+    for &i in first[common..].iter().chain(&second[common..]) {
+        relax(m, inv, b, x, i as usize);
+    }
+}
+
+/// Some nodes in downwind order ([`downwind_order`]), and where its second stripe of
+/// updates starts: a chain's first node near the middle, so that no chain but the
+/// longest ones is swept from a stale start.
+#[derive(Debug, Clone, Copy)]
+struct Downwind<'a> {
+    nodes: &'a [u32],
+    split: usize,
+}
+
+/// The nodes `nodes` of a level in downwind order for its visitation `A^T d = b`: each
+/// node before its dominant successor (the column of the largest off-diagonal `|a|` in
+/// its row of `A` within `nodes`, the first among ties), except along the cycles of that
+/// map, which each break once.
+///
+/// Row `j` of `A^T d = b` reads `d` at the nodes that lead to `j`, so a Gauss-Seidel
+/// sweep in this order meets most of the probability flow after its source is updated,
+/// and carries a visitation along a whole chain of states in one sweep, not one state
+/// per sweep. The nodes that no node leads to start chains, in their natural order;
+/// each chain goes on to the successor as soon as all of its predecessors are placed
+/// (so chains stay contiguous, and the order keeps the locality of the numbering as far
+/// as the flow allows); the nodes left, on cycles or after one, follow from each in turn.
+/// Returns the order and the start of its second stripe of updates ([`Downwind`]): the
+/// first position from the middle whose node does not follow the one before it, within
+/// an eighth of the length (else the middle).
+fn downwind_order(p: &Pattern, a: &[f64], nodes: std::ops::Range<usize>) -> (Vec<u32>, usize) {
+    const NONE: usize = usize::MAX;
+    let start = nodes.start;
+    let len = nodes.len();
+    // Successor and number of predecessors of each node, relative to `start`.
+    let mut next = vec![NONE; len];
+    let mut preds = vec![0u32; len];
+    for i in nodes.clone() {
+        let mut best = (0.0, NONE);
+        let row = p.ptr[i]..p.ptr[i + 1];
+        for ((k, &j), &v) in row.clone().zip(&p.idx[row.clone()]).zip(&a[row]) {
+            let j = j as usize;
+            if k != p.diag[i] && nodes.contains(&j) && v.abs() > best.0 {
+                best = (v.abs(), j - start);
+            }
+        }
+        next[i - start] = best.1;
+        if best.1 != NONE {
+            preds[best.1] += 1;
+        }
+    }
+    let mut order = Vec::with_capacity(len);
+    let mut placed = vec![false; len];
+    // Chains from the nodes without predecessors.
+    for s in 0..len {
+        if preds[s] != 0 || placed[s] {
+            continue;
+        }
+        let mut v = s;
+        loop {
+            placed[v] = true;
+            order.push((start + v) as u32);
+            let j = next[v];
+            if j == NONE {
+                break;
+            }
+            preds[j] -= 1;
+            if preds[j] != 0 || placed[j] {
+                break;
+            }
+            v = j;
+        }
+    }
+    // The cycles and what they lead to.
+    for s in 0..len {
+        let mut v = s;
+        while v != NONE && !placed[v] {
+            placed[v] = true;
+            order.push((start + v) as u32);
+            v = next[v];
+        }
+    }
+    let follows = |k: usize| next[order[k - 1] as usize - start] == order[k] as usize - start;
+    let middle = len / 2;
+    let split = (middle..len.min(middle + len / 8 + 1)).find(|&k| k == 0 || !follows(k)).unwrap_or(middle);
+    (order, split)
 }
 
 /// One Gauss-Seidel update of row `i`.
@@ -1543,6 +1711,179 @@ mod tests {
         }
     }
 
+    /// A random row pattern: row `i` holds its diagonal and, unless `i` is a sink, up to
+    /// three distinct other columns, the first of which (`next[i]`) has the largest `|a|`.
+    fn dominant_rows(n: usize, seed: u64) -> (Pattern, Vec<f64>, Vec<Option<usize>>) {
+        use rand::{RngExt, SeedableRng, rngs::StdRng};
+        let mut rng = StdRng::seed_from_u64(seed);
+        let (mut ptr, mut idx, mut val, mut diag, mut next) = (vec![0], Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            let mut row: Vec<(usize, f64)> = vec![(i, 1.0)];
+            let sink = rng.random_range(0..10) == 0;
+            next.push(None);
+            while !sink && row.len() < 4.min(n) {
+                let j = rng.random_range(0..n);
+                if row.iter().all(|&(c, _)| c != j) {
+                    // The dominant entry first, the others smaller; signs mixed.
+                    let magnitude = if row.len() == 1 { 0.6 } else { rng.random_range(0.01..0.1) };
+                    row.push((j, if rng.random_range(0..2) == 0 { -magnitude } else { magnitude }));
+                    next[i].get_or_insert(j);
+                }
+            }
+            row.sort_by_key(|&(c, _)| c);
+            for (c, v) in row {
+                if c == i {
+                    diag.push(idx.len());
+                }
+                idx.push(c as u32);
+                val.push(v);
+            }
+            ptr.push(idx.len());
+        }
+        (Pattern { ptr, idx, diag }, val, next)
+    }
+
+    /// The downwind order of each range of nodes is a permutation of it in which every
+    /// node comes before its dominant successor in the range, except for one edge on
+    /// each cycle of the successor map (a cycle must break somewhere).
+    #[test]
+    fn the_downwind_order_breaks_each_cycle_once() {
+        for (n, seed) in [(1, 1), (2, 2), (40, 3), (500, 4), (501, 5)] {
+            let (p, a, next) = dominant_rows(n, seed);
+            for range in [0..n, 0..n / 2, n / 2..n] {
+                let (order, split) = downwind_order(&p, &a, range.clone());
+                assert!(split <= order.len() && (order.len() < 2 || split >= order.len() / 2), "n {n}");
+                let mut position = vec![usize::MAX; n];
+                for (k, &v) in order.iter().enumerate() {
+                    assert!(range.contains(&(v as usize)) && position[v as usize] == usize::MAX, "n {n}");
+                    position[v as usize] = k;
+                }
+                assert_eq!(order.len(), range.len());
+                // The successor map within the range (the whole map's where it stays in
+                // the range), its backward edges and its cycles.
+                let succ = |i: usize| {
+                    let mut best: Option<(f64, usize)> = None;
+                    for k in (p.ptr[i]..p.ptr[i + 1]).filter(|&k| k != p.diag[i]) {
+                        let (j, v) = (p.idx[k] as usize, a[k].abs());
+                        if range.contains(&j) && best.is_none_or(|(m, _)| v > m) {
+                            best = Some((v, j));
+                        }
+                    }
+                    let j = best.map(|(_, j)| j);
+                    if next[i].is_some_and(|d| range.contains(&d)) {
+                        assert_eq!(j, next[i]);
+                    }
+                    j
+                };
+                let backward = range.clone().filter(|&i| succ(i).is_some_and(|j| position[j] < position[i])).count();
+                let mut cycles = 0;
+                let mut seen = vec![0usize; n];
+                for start in range.clone() {
+                    let mut v = Some(start);
+                    while let Some(i) = v.filter(|&i| seen[i] == 0) {
+                        seen[i] = start + 1;
+                        v = succ(i);
+                    }
+                    if v.is_some_and(|i| seen[i] == start + 1) {
+                        cycles += 1;
+                    }
+                }
+                assert_eq!(backward, cycles, "n {n}, range {range:?}");
+            }
+        }
+    }
+
+    /// On an acyclic chain of states numbered at random (`A = I - gamma P` with one
+    /// successor per state), the visitation `A^T d = b` is lower triangular in the
+    /// downwind order. A sweep in that order interleaves two stripes, the second of which
+    /// starts from a stale value inside this one chain: two sweeps solve it exactly,
+    /// where the natural order's two (forward, backward) do not. On two chains, the
+    /// second stripe starts with the second chain, and one sweep solves both.
+    #[test]
+    fn a_downwind_sweep_solves_a_chain_exactly() {
+        use rand::{SeedableRng, rngs::StdRng, seq::SliceRandom};
+        let (n, gamma) = (200, 0.99);
+        let mut chain: Vec<usize> = (0..n).collect();
+        chain.shuffle(&mut StdRng::seed_from_u64(9));
+        let mut next = vec![None; n];
+        for w in chain.windows(2) {
+            next[w[0]] = Some(w[1]);
+        }
+        let (mut ptr, mut idx, mut val, mut diag) = (vec![0], Vec::new(), Vec::new(), Vec::new());
+        for (i, next) in next.iter().enumerate() {
+            let mut row = vec![(i, 1.0)];
+            row.extend(next.map(|j| (j, -gamma)));
+            row.sort_by_key(|&(c, _)| c);
+            for (c, v) in row {
+                if c == i {
+                    diag.push(idx.len());
+                }
+                idx.push(c as u32);
+                val.push(v);
+            }
+            ptr.push(idx.len());
+        }
+        let a = Pattern { ptr, idx, diag };
+        let (at, from) = a.transpose();
+        let at_val: Vec<f64> = from.iter().map(|&k| val[k as usize]).collect();
+        let inv: Vec<f64> = at.diag.iter().map(|&k| 1.0 / at_val[k]).collect();
+        let b: Vec<f64> = (0..n).map(|i| 1.0 + (i % 3) as f64).collect();
+        // The exact visitation, along the chain.
+        let mut exact = vec![0.0; n];
+        let mut carried = 0.0;
+        for &s in &chain {
+            exact[s] = b[s] + gamma * carried;
+            carried = exact[s];
+        }
+        let (nodes, split) = downwind_order(&a, &val, 0..n);
+        assert_eq!(nodes.iter().map(|&v| v as usize).collect::<Vec<_>>(), chain);
+        assert_eq!(split, n / 2, "no chain starts within an eighth of the middle");
+        let m = &Compressed(&at, &at_val);
+        let solved = |x: &[f64]| x.iter().zip(&exact).all(|(x, e)| (x - e).abs() <= 1e-12 * e.abs());
+        let (mut x, mut natural) = (vec![0.0; n], vec![0.0; n]);
+        for sweep in 0..2 {
+            assert!(!solved(&x), "downwind, sweep {sweep}");
+            sweep_order(m, &inv, &b, &mut x, &Downwind { nodes: &nodes, split });
+            sweep_rows(m, &inv, &b, &mut natural, 0, n, sweep == 0);
+        }
+        assert!(solved(&x), "downwind");
+        assert!(!solved(&natural), "natural");
+    }
+
+    /// Two chains of the same length, the second numbered after the first: the second
+    /// stripe of the downwind order starts exactly at the second chain.
+    #[test]
+    fn the_downwind_stripes_start_a_chain() {
+        let (n, gamma) = (100, 0.99);
+        let next = |i: usize| (i + 1 != n / 2 && i + 1 != n).then_some(i + 1);
+        let (mut ptr, mut idx, mut val, mut diag) = (vec![0], Vec::new(), Vec::new(), Vec::new());
+        for i in 0..n {
+            diag.push(idx.len());
+            idx.push(i as u32);
+            val.push(1.0);
+            if let Some(j) = next(i) {
+                idx.push(j as u32);
+                val.push(-gamma);
+            }
+            ptr.push(idx.len());
+        }
+        let a = Pattern { ptr, idx, diag };
+        let (at, from) = a.transpose();
+        let at_val: Vec<f64> = from.iter().map(|&k| val[k as usize]).collect();
+        let inv: Vec<f64> = at.diag.iter().map(|&k| 1.0 / at_val[k]).collect();
+        let (nodes, split) = downwind_order(&a, &val, 0..n);
+        assert_eq!((nodes, split), ((0..n as u32).collect::<Vec<_>>(), n / 2));
+        let b = vec![1.0; n];
+        let mut x = vec![0.0; n];
+        let nodes: Vec<u32> = (0..n as u32).collect();
+        sweep_order(&Compressed(&at, &at_val), &inv, &b, &mut x, &Downwind { nodes: &nodes, split });
+        for (i, x) in x.iter().enumerate() {
+            let k = i % (n / 2);
+            let exact = (1.0 - gamma.powi(k as i32 + 1)) / (1.0 - gamma);
+            assert!((x - exact).abs() <= 1e-12 * exact, "node {i}: {x} against {exact}");
+        }
+    }
+
     /// The split sweeps exchange only the bands the halves read of each other; they give
     /// the bits of the plain definition (each half reads a copy of the other's entries as
     /// they were before the sweep), on a banded matrix and on one with long jumps.
@@ -1575,7 +1916,11 @@ mod tests {
             for (sweeps, forward) in [(1, true), (2, false), (5, true)] {
                 let (mut x, mut shadow) = (start.clone(), Vec::new());
                 let m = &Compressed(&p, &val);
-                sweep_halves(m, n, &inv, &b, &mut x, band_found, sweeps, forward, &mut shadow);
+                let mid = n / 2;
+                sweep_halves(n, &mut x, band_found, sweeps, &mut shadow, |x, half, sweep| {
+                    let (start, end) = if half == 0 { (0, mid) } else { (mid, n) };
+                    sweep_rows(m, &inv, &b, x, start, end, forward == (sweep % 2 == 0))
+                });
                 let (mut plain, mid) = (start.clone(), n / 2);
                 for sweep in 0..sweeps {
                     let forward = forward == (sweep % 2 == 0);
