@@ -60,16 +60,16 @@ const SWEEPS: usize = 2;
 /// Gauss-Seidel sweeps before and after each coarse correction of a visitation solve on
 /// level 0 when it sweeps in downwind order ([`downwind_order`]), all in that order (the
 /// reverse would be upwind). On the 128 x 128 gridworld the IRL loop's 32 visitations
-/// took 404 GMRES iterations with the natural order's two alternating sweeps, 272 with
-/// three downwind ones and 253 with four, for about the same time as three
-/// (docs/performance.md).
+/// took 404 GMRES iterations with the natural order's two alternating sweeps, 295 with
+/// three downwind ones; in a prototype four took 6-12% fewer iterations than three, for
+/// about the same time (docs/performance.md).
 const DOWNWIND_SWEEPS: usize = 3;
 /// Level-0 sizes (nodes) below which a visitation solve sweeps level 0 in downwind
 /// order. The order scatters the sweeps' reads of the matrix and of the iterate: where
 /// they fit in the processor's cache it pays (the visitations of the highway MDP, 86,515
-/// states, took 62 GMRES iterations instead of 415 in `highway learn --iterations 8`,
-/// and those of the 128 x 128 gridworld 272 instead of 404, 15% less time); at 256 x 256
-/// it was even (324 iterations against 456, each 1.3x as long) and at 512 x 512 a loss
+/// states, took 74 GMRES iterations instead of 415 in `highway learn --iterations 8`,
+/// and those of the 128 x 128 gridworld 295 instead of 404); in a prototype it was even
+/// at 256 x 256 (324 iterations against 456, each 1.3x as long) and a loss at 512 x 512
 /// (366 against 496, each 1.6x as long).
 const DOWNWIND_MAX_NODES: usize = 1 << 17;
 /// Cycles of the level below that solve each coarse problem: 2, a W-cycle. With one (a
