@@ -773,6 +773,28 @@ mod tests {
         check_against_lu(&mdp, &random_policy(&mdp, 4, false), 1e-10);
     }
 
+    /// A visitation on a grid large enough for the split halves and below the downwind
+    /// bound (its finest level swept in the policy's downwind order, each half's order
+    /// found on its own task) gives the same bits on one thread as on two.
+    #[test]
+    fn downwind_visitations_do_not_depend_on_the_threads() {
+        let mdp = grid(50, 0.3, 0.99);
+        assert!(mdp.n_states() >= crate::multilevel::SPLIT_MIN);
+        let policy = random_policy(&mdp, 4, false);
+        let solve = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut evaluator = IterativeEvaluator::new(&mdp);
+                evaluator.set_policy(&policy).unwrap();
+                evaluator.visitation(1e-10, None).unwrap()
+            })
+        };
+        let (one, two) = (solve(1), solve(2));
+        assert!(one.iterations > 0 && !one.exact_fallback);
+        assert_eq!(one.iterations, two.iterations);
+        assert!(one.solution.iter().zip(&two.solution).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
     #[test]
     fn iterative_answers_do_not_depend_on_history() {
         let mdp = grid(30, 0.3, 0.99);

@@ -1716,11 +1716,10 @@ mod tests {
     fn dominant_rows(n: usize, seed: u64) -> (Pattern, Vec<f64>, Vec<Option<usize>>) {
         use rand::{RngExt, SeedableRng, rngs::StdRng};
         let mut rng = StdRng::seed_from_u64(seed);
-        let (mut ptr, mut idx, mut val, mut diag, mut next) = (vec![0], Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for i in 0..n {
+        let mut next = vec![None; n];
+        let rows = (0..n).map(|i| {
             let mut row: Vec<(usize, f64)> = vec![(i, 1.0)];
             let sink = rng.random_range(0..10) == 0;
-            next.push(None);
             while !sink && row.len() < 4.min(n) {
                 let j = rng.random_range(0..n);
                 if row.iter().all(|&(c, _)| c != j) {
@@ -1730,6 +1729,17 @@ mod tests {
                     next[i].get_or_insert(j);
                 }
             }
+            row
+        });
+        let (p, val) = rows_to_pattern(rows.collect());
+        (p, val, next)
+    }
+
+    /// The pattern and numbers of square rows given as `(column, value)` lists, each
+    /// holding its diagonal.
+    fn rows_to_pattern(rows: Vec<Vec<(usize, f64)>>) -> (Pattern, Vec<f64>) {
+        let (mut ptr, mut idx, mut val, mut diag) = (vec![0], Vec::new(), Vec::new(), Vec::new());
+        for (i, mut row) in rows.into_iter().enumerate() {
             row.sort_by_key(|&(c, _)| c);
             for (c, v) in row {
                 if c == i {
@@ -1740,7 +1750,23 @@ mod tests {
             }
             ptr.push(idx.len());
         }
-        (Pattern { ptr, idx, diag }, val, next)
+        assert_eq!(diag.len(), ptr.len() - 1, "every row holds its diagonal");
+        (Pattern { ptr, idx, diag }, val)
+    }
+
+    /// `A = I - gamma P` of a map of single successors: its pattern, numbers, transpose
+    /// (pattern and numbers) and the transpose's inverse diagonal.
+    fn successor_system(next: &[Option<usize>], gamma: f64) -> (Pattern, Vec<f64>, Pattern, Vec<f64>, Vec<f64>) {
+        let rows = next.iter().enumerate().map(|(i, next)| {
+            let mut row = vec![(i, 1.0)];
+            row.extend(next.map(|j| (j, -gamma)));
+            row
+        });
+        let (a, val) = rows_to_pattern(rows.collect());
+        let (at, from) = a.transpose();
+        let at_val: Vec<f64> = from.iter().map(|&k| val[k as usize]).collect();
+        let inv: Vec<f64> = at.diag.iter().map(|&k| 1.0 / at_val[k]).collect();
+        (a, val, at, at_val, inv)
     }
 
     /// The downwind order of each range of nodes is a permutation of it in which every
@@ -1809,24 +1835,7 @@ mod tests {
         for w in chain.windows(2) {
             next[w[0]] = Some(w[1]);
         }
-        let (mut ptr, mut idx, mut val, mut diag) = (vec![0], Vec::new(), Vec::new(), Vec::new());
-        for (i, next) in next.iter().enumerate() {
-            let mut row = vec![(i, 1.0)];
-            row.extend(next.map(|j| (j, -gamma)));
-            row.sort_by_key(|&(c, _)| c);
-            for (c, v) in row {
-                if c == i {
-                    diag.push(idx.len());
-                }
-                idx.push(c as u32);
-                val.push(v);
-            }
-            ptr.push(idx.len());
-        }
-        let a = Pattern { ptr, idx, diag };
-        let (at, from) = a.transpose();
-        let at_val: Vec<f64> = from.iter().map(|&k| val[k as usize]).collect();
-        let inv: Vec<f64> = at.diag.iter().map(|&k| 1.0 / at_val[k]).collect();
+        let (a, val, at, at_val, inv) = successor_system(&next, gamma);
         let b: Vec<f64> = (0..n).map(|i| 1.0 + (i % 3) as f64).collect();
         // The exact visitation, along the chain.
         let mut exact = vec![0.0; n];
@@ -1855,22 +1864,8 @@ mod tests {
     #[test]
     fn the_downwind_stripes_start_a_chain() {
         let (n, gamma) = (100, 0.99);
-        let next = |i: usize| (i + 1 != n / 2 && i + 1 != n).then_some(i + 1);
-        let (mut ptr, mut idx, mut val, mut diag) = (vec![0], Vec::new(), Vec::new(), Vec::new());
-        for i in 0..n {
-            diag.push(idx.len());
-            idx.push(i as u32);
-            val.push(1.0);
-            if let Some(j) = next(i) {
-                idx.push(j as u32);
-                val.push(-gamma);
-            }
-            ptr.push(idx.len());
-        }
-        let a = Pattern { ptr, idx, diag };
-        let (at, from) = a.transpose();
-        let at_val: Vec<f64> = from.iter().map(|&k| val[k as usize]).collect();
-        let inv: Vec<f64> = at.diag.iter().map(|&k| 1.0 / at_val[k]).collect();
+        let next: Vec<Option<usize>> = (0..n).map(|i| (i + 1 != n / 2 && i + 1 != n).then_some(i + 1)).collect();
+        let (a, val, at, at_val, inv) = successor_system(&next, gamma);
         let (nodes, split) = downwind_order(&a, &val, 0..n);
         assert_eq!((nodes, split), ((0..n as u32).collect::<Vec<_>>(), n / 2));
         let b = vec![1.0; n];
