@@ -1541,8 +1541,9 @@ fn downwind_order(p: &Pattern, a: &[f64], nodes: std::ops::Range<usize>) -> (Vec
             if j == NONE {
                 break;
             }
+            // A node is placed once its last predecessor is: never before.
             preds[j] -= 1;
-            if preds[j] != 0 || placed[j] {
+            if preds[j] != 0 {
                 break;
             }
             v = j;
