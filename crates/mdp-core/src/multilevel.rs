@@ -1369,8 +1369,11 @@ impl Krylov {
     /// Makes room for the vectors of a restart length `m` and length `n`.
     fn ensure(&mut self, m: usize, n: usize) {
         if self.w.len() != n || self.basis.len() != m + 1 {
-            self.basis = vec![vec![0.0; n]; m + 1];
-            self.preconditioned = vec![vec![0.0; n]; m];
+            // Each vector allocated zeroed on its own (`vec![v; m]` would clone `v`,
+            // writing every page): a vector that no iteration reaches is never touched.
+            let zeros = |count: usize| (0..count).map(|_| vec![0.0; n]).collect();
+            self.basis = zeros(m + 1);
+            self.preconditioned = zeros(m);
             self.w = vec![0.0; n];
         }
     }
