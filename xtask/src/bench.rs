@@ -1,7 +1,8 @@
 //! `cargo xtask bench --vs-python`: the apprenticeship loop against a numpy/scipy
 //! reference doing the same work on the same file (issue #7).
 //!
-//! 1. `cargo build --release`, then `apprentice gridworld --seed 1 --out
+//! 1. `cargo build --profile dist --bin apprentice` (the installed binary's profile, see
+//!    the root `Cargo.toml`), then `apprentice gridworld --seed 1 --out
 //!    target/bench/grid.json` (the paper's 128 x 128 gridworld).
 //! 2. A virtual environment in `target/bench/venv` (`python3 -m venv`, then `pip install
 //!    numpy scipy pymdptoolbox`); without `python3`, or if numpy and scipy do not
@@ -133,8 +134,11 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     let bench = root.join("target").join("bench");
     std::fs::create_dir_all(&bench).map_err(|e| format!("{}: {e}", bench.display()))?;
 
-    run(Command::new("cargo").args(["build", "--release", "--bin", "apprentice"]).current_dir(root), "cargo build")?;
-    let apprentice = root.join("target").join("release").join("apprentice");
+    run(
+        Command::new("cargo").args(["build", "--profile", "dist", "--bin", "apprentice"]).current_dir(root),
+        "cargo build",
+    )?;
+    let apprentice = root.join("target").join("dist").join("apprentice");
     let grid = bench.join("grid.json");
     run(Command::new(&apprentice).args(["gridworld", "--seed", "1", "--out"]).arg(&grid), "apprentice gridworld")?;
 

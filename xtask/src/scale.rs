@@ -4,7 +4,8 @@
 //! For each size N of `--sizes` (default 32, 64, 128, 256, 512, 1024; each a multiple of
 //! 16):
 //!
-//! 1. `cargo build --release --bin apprentice` (once), then `apprentice gridworld --seed 1
+//! 1. `cargo build --profile dist --bin apprentice` (once; the installed binary's
+//!    profile, see the root `Cargo.toml`), then `apprentice gridworld --seed 1
 //!    --size N --macrocell 16 --sparse-features --out DIR/grid-N.json`: macrocells of
 //!    16 x 16 cells at every size, as in the paper's 128 x 128 world (64 features), so
 //!    the features grow with the states: (N / 16)^2, 4096 at 1024 x 1024.
@@ -20,7 +21,7 @@
 //!    (policies - 1)`, from two-decimal prints, so coarse for small sizes) and the
 //!    final `t`, reported as `(1 - gamma) t` with `gamma` the file's `"discount"`.
 //!
-//! Times are wall-clock seconds of whole processes of the release binary, measured
+//! Times are wall-clock seconds of whole processes of that binary, measured
 //! with `std::time::Instant` around each process: they include reading and parsing the
 //! JSON file (which at 1024 x 1024 is about 500 MB), not only the computation. Peak
 //! memory is the maximum resident set size reported by GNU time (`/usr/bin/time -f "%e
@@ -313,14 +314,14 @@ pub fn run(args: &Args) -> Result<(), String> {
 
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let status = Command::new(cargo)
-        .args(["build", "--release", "--bin", "apprentice"])
+        .args(["build", "--profile", "dist", "--bin", "apprentice"])
         .current_dir(&root)
         .status()
         .map_err(|e| format!("running cargo build: {e}"))?;
     if !status.success() {
-        return Err(format!("cargo build --release --bin apprentice failed ({status})"));
+        return Err(format!("cargo build --profile dist --bin apprentice failed ({status})"));
     }
-    let apprentice = root.join("target").join("release").join("apprentice");
+    let apprentice = root.join("target").join("dist").join("apprentice");
     let time_file = out.join(".time");
     let time_file = gnu_time(&out).then_some(time_file.as_path());
     if time_file.is_none() {
@@ -384,7 +385,7 @@ pub fn run(args: &Args) -> Result<(), String> {
 
     println!(
         "gridworld (seed 1, macrocells of {MACROCELLS}x{MACROCELLS} cells, sparse features), exact expert, projection, \
-         {} iterations; whole processes of target/release/apprentice (file parsing included), one run each:\n",
+         {} iterations; whole processes of target/dist/apprentice (file parsing included), one run each:\n",
         args.iterations
     );
     print!("{}", markdown(&rows, args.iterations));
