@@ -253,7 +253,7 @@ pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
         ));
     }
     let features = match &json.features {
-        FeaturesJson::Dense(rows) => Features::from_rows(rows).and_then(sparse_if_mostly_zero),
+        FeaturesJson::Dense(rows) => features_from_rows(rows),
         FeaturesJson::Sparse(sparse) => {
             check_sparse_indices(path, sparse)?;
             let rows = sparse.rows.iter().map(|row| row.iter().map(|pair| (pair.index as usize, pair.value)));
@@ -283,6 +283,26 @@ fn sparse_if_mostly_zero(features: Features) -> Result<Features, MdpError> {
         return Ok(features);
     }
     Features::sparse_state(n, k, (0..n).map(|s| features.row(s, 0).iter().collect::<Vec<_>>()))
+}
+
+/// A file's dense rows as [`Features`], kept as [`sparse_if_mostly_zero`] keeps them, to
+/// the bit; mostly-zero rows go straight into the sparse storage, without the dense
+/// copy in between (8.4 MB at 128 x 128, 2 GB for dense rows at 512 x 512). Rows of
+/// unequal lengths, and values that the sparse storage refuses, take the dense path,
+/// whose error says what is wrong as it always did.
+fn features_from_rows(rows: &[Vec<f64>]) -> Result<Features, MdpError> {
+    let k = rows.first().map_or(0, Vec::len);
+    if rows.iter().all(|row| row.len() == k) {
+        let nonzero: usize = rows.iter().map(|row| row.iter().filter(|v| **v != 0.0).count()).sum();
+        if nonzero as f64 <= SPARSE_MAX_DENSITY * (rows.len() * k) as f64 {
+            let entries =
+                rows.iter().map(|row| row.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(j, &v)| (j, v)));
+            if let Ok(features) = Features::sparse_state(rows.len(), k, entries) {
+                return Ok(features);
+            }
+        }
+    }
+    Features::from_rows(rows).and_then(sparse_if_mostly_zero)
 }
 
 /// Every index of the sparse form is an integer below `k` (the rest is checked by
@@ -711,5 +731,46 @@ mod tests {
         }
         let denser = Features::from_rows(&rows(&mut rng, n, k, 0.5)).unwrap();
         assert!(!sparse_if_mostly_zero(denser).unwrap().is_sparse());
+    }
+
+    /// The file reader's shortcut from dense rows to the sparse storage gives what the
+    /// dense storage and its conversion give: the same storage, the same entries to the
+    /// bit, and the same error for every bad file.
+    #[test]
+    fn dense_rows_read_straight_into_sparse_storage_match_the_conversion() {
+        let reference = |rows: &[Vec<f64>]| Features::from_rows(rows).and_then(sparse_if_mostly_zero);
+        let mut rng = StdRng::seed_from_u64(9);
+        for (n, k, density) in
+            [(300, 12, 0.05), (300, 12, 0.2), (300, 12, 0.25), (300, 12, 0.5), (1, 1, 1.0), (7, 64, 0.0)]
+        {
+            let rows = rows(&mut rng, n, k, density);
+            let (a, b) = (features_from_rows(&rows).unwrap(), reference(&rows).unwrap());
+            assert_eq!(a.is_sparse(), b.is_sparse(), "{n} x {k} at density {density}");
+            for s in 0..n {
+                let (ra, rb): (Vec<_>, Vec<_>) = (a.row(s, 0).iter().collect(), b.row(s, 0).iter().collect());
+                assert_eq!(ra.len(), rb.len(), "state {s}");
+                assert!(ra.iter().zip(&rb).all(|(x, y)| x.0 == y.0 && x.1.to_bits() == y.1.to_bits()), "state {s}");
+            }
+        }
+        let mut bad = rows(&mut rng, 20, 8, 0.1);
+        let originals = bad.clone();
+        let mut cases = Vec::new();
+        bad[3].push(0.0);
+        cases.push(bad.clone());
+        bad = originals.clone();
+        bad[5][2] = 1.5;
+        cases.push(bad.clone());
+        bad = originals.clone();
+        bad[0][7] = f64::NAN;
+        cases.push(bad.clone());
+        bad = originals.clone();
+        bad[9][1] = -0.25;
+        cases.push(bad);
+        cases.push(Vec::new());
+        cases.push(vec![Vec::new(); 4]);
+        for rows in &cases {
+            let (a, b) = (features_from_rows(rows).unwrap_err(), reference(rows).unwrap_err());
+            assert_eq!(a.to_string(), b.to_string());
+        }
     }
 }
