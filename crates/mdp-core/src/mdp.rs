@@ -118,9 +118,11 @@ impl TabularMdp {
         }
         check_distribution("initial distribution", &initial)?;
 
-        // Validate and bucket the entries by source state.
-        let mut entries: Vec<(u32, u32, u32, f64)> = Vec::new();
-        for (index, t) in transitions.into_iter().enumerate() {
+        // Validate and bucket the entries by source state. Sized from the iterator's
+        // hint: growing by doubling copies the list into fresh pages at each step.
+        let transitions = transitions.into_iter();
+        let mut entries: Vec<(u32, u32, u32, f64)> = Vec::with_capacity(transitions.size_hint().0);
+        for (index, t) in transitions.enumerate() {
             for (what, value, bound) in
                 [("state", t.state, n_states), ("action", t.action, n_actions), ("next state", t.next_state, n_states)]
             {
@@ -158,8 +160,10 @@ impl TabularMdp {
         sort_entries(&mut entries);
 
         let mut offsets = Vec::with_capacity(n_states + 1);
-        let mut successors: Vec<u32> = Vec::new();
-        let mut probabilities: Vec<f64> = Vec::new();
+        // At most one successor per entry; about as many probabilities as entries when
+        // the actions of a state share their successors.
+        let mut successors: Vec<u32> = Vec::with_capacity(entries.len());
+        let mut probabilities: Vec<f64> = Vec::with_capacity(entries.len());
         let mut sums = vec![0.0; n_actions];
         let mut rest = entries.as_slice();
         offsets.push(0);
