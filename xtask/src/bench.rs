@@ -17,7 +17,9 @@
 //!    the reference's planner guarantee), three times each (the median is reported),
 //!    the reference once, in the middle of ours. Printed: each time, the ratios, and
 //!    the final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30 iterations (ours:
-//!    the last `iterations[].t` of `apprentice learn --json`).
+//!    the `(1 - gamma) t` of the summary that the command prints, `final t = ... ((1 -
+//!    gamma) t = ...)`, seven digits; the command runs without `--json`, whose 1.1 MB
+//!    of output would add its own time to the issue's command).
 
 use std::path::Path;
 use std::process::Command;
@@ -163,11 +165,6 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     let script = bench.join("reference.py");
     std::fs::write(&script, REFERENCE).map_err(|e| format!("{}: {e}", script.display()))?;
 
-    let gamma = {
-        let text = std::fs::read_to_string(&grid).map_err(|e| format!("{}: {e}", grid.display()))?;
-        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", grid.display()))?;
-        value["discount"].as_f64().ok_or("grid.json has no discount")?
-    };
     let iterations = ITERATIONS.to_string();
     // Ours twice: the issue's command as it is (planner certified to 1e-6 of
     // max|R| / (1 - gamma)), and with the reference's planner guarantee
@@ -182,15 +179,14 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
             Command::new(&apprentice)
                 .args(["learn", "--mdp"])
                 .arg(&grid)
-                .args(["--exact-expert", "--method", "projection", "--epsilon", "0", "--json"])
+                .args(["--exact-expert", "--method", "projection", "--epsilon", "0"])
                 .args(["--max-iterations", &iterations])
                 .args(extra),
             "apprentice learn",
         )?;
         let seconds = started.elapsed().as_secs_f64();
-        let value: serde_json::Value = serde_json::from_str(&out).map_err(|e| format!("apprentice learn: {e}"))?;
-        let t = value["iterations"].as_array().and_then(|it| it.last()).and_then(|it| it["t"].as_f64());
-        Ok((seconds, (1.0 - gamma) * t.ok_or("apprentice learn: no iterations[].t")?))
+        let t_scaled = summary_t_scaled(&out).ok_or_else(|| format!("apprentice learn printed no final t: {out:?}"))?;
+        Ok((seconds, t_scaled))
     };
     // Interleaved (ours, ours, reference, ours, ours), so that a change in the load of the
     // shared machine falls on both sides.
@@ -229,4 +225,27 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         reference["sweeps"]
     );
     Ok(())
+}
+
+/// The `(1 - gamma) t` of `apprentice learn`'s summary line `final t = T ((1 - gamma) t
+/// = S)`.
+fn summary_t_scaled(out: &str) -> Option<f64> {
+    let line = out.lines().find(|line| line.starts_with("final t = "))?;
+    let (_, rest) = line.split_once("((1 - gamma) t = ")?;
+    rest.strip_suffix(')')?.parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::summary_t_scaled;
+
+    #[test]
+    fn the_summary_gives_the_scaled_t() {
+        let out = "projection: MaxIterations after 30 planner calls in 0.69 s\n\
+                   final t = 7.029221e-1 ((1 - gamma) t = 7.029221e-3)\n\
+                   mixture of 6 of 31 policies at distance 2.309555e-1 ((1 - gamma) distance = 2.309555e-3) from mu_E\n";
+        assert_eq!(summary_t_scaled(out), Some(7.029221e-3));
+        assert_eq!(summary_t_scaled("final t = 1e0\n"), None);
+        assert_eq!(summary_t_scaled(""), None);
+    }
 }
