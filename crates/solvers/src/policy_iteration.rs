@@ -21,7 +21,8 @@ pub const SWITCH_THRESHOLD: f64 = 1e-12;
 /// On MDPs of fewer than [`ACCELERATION_MIN_STATES`] states each evaluation is one
 /// sparse LU of `I - gamma P_pi` ([`mdp_core::Evaluator`], symbolic factorisation
 /// shared by all policies). On larger ones it is [`mdp_core::IterativeEvaluator`]'s
-/// multigrid solve, warm-started from the previous policy's values: rough at first
+/// multigrid solve, warm-started from the previous policy's values (the first from the
+/// plan's warm start, if one is given, else from zero): rough at first
 /// (`1e-7` relative, switching only actions that are better by more than twice that
 /// error, so each switch is a true improvement), then, once no such switch is left,
 /// certified to `||v - V^pi||_inf <= 1e-13 max|R| / (1 - gamma)` and improved by the
@@ -63,7 +64,7 @@ impl PolicyIteration {
     ) -> Result<Plan> {
         let (n, n_actions, gamma) = (mdp.n_states(), mdp.n_actions(), mdp.gamma());
         let threshold = SWITCH_THRESHOLD * scale / (1.0 - gamma);
-        let mut evaluator = PolicyEvaluator::new(mdp)?;
+        let mut evaluator = PolicyEvaluator::new(mdp, warm)?;
         let zeros;
         let start = match warm {
             Some(values) => values,
@@ -136,9 +137,15 @@ enum PolicyEvaluator<'m> {
 }
 
 impl<'m> PolicyEvaluator<'m> {
-    fn new(mdp: &'m TabularMdp) -> Result<Self> {
+    /// The evaluator for `mdp`; an iterative one starts its first solve from `warm`. A
+    /// warm start close to `V*` (value iteration's, in [`crate::optimal_plan`]) leaves the
+    /// first evaluation little to do: on the 128 x 128 gridworld the expert's policy
+    /// iteration took 8-13 ms instead of 21-26 ms, the same policies on the 60 worlds of
+    /// Figures 3 and 4 (docs/performance.md).
+    fn new(mdp: &'m TabularMdp, warm: Option<&[f64]>) -> Result<Self> {
         Ok(if mdp.n_states() >= ACCELERATION_MIN_STATES {
-            PolicyEvaluator::Iterative { evaluator: Box::new(IterativeEvaluator::new(mdp)), last: None }
+            let last = warm.map(<[f64]>::to_vec);
+            PolicyEvaluator::Iterative { evaluator: Box::new(IterativeEvaluator::new(mdp)), last }
         } else {
             PolicyEvaluator::Exact(Evaluator::new(mdp)?)
         })

@@ -34,6 +34,16 @@ fn iterative_policy_iteration_matches_the_lu() {
         // (1e-12 max|R| / (1 - gamma)) plus (1 + gamma) times their certified error
         // (1e-13 max|R| / (1 - gamma)); the bound is the residual over 1 - gamma.
         assert!(plan.suboptimality <= 1.2e-12 * scale / (1.0 - mdp.gamma()), "bound {}", plan.suboptimality);
+        // optimal_plan warm-starts policy iteration, its first evaluation included, from
+        // value iteration's values: its values are as close to the LU's of its policy,
+        // and that policy is as good (the policies may differ where actions tie).
+        let warm = solvers::optimal_plan(mdp, &reward).unwrap();
+        let v_warm = evaluator.factorize(&warm.policy).unwrap().values_for(&policy_reward(&reward, &warm.policy));
+        let gap = warm.values.iter().zip(&v_warm).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(gap <= 1e-12 * scale, "optimal_plan's values off the LU's by {gap}");
+        assert!(warm.suboptimality <= 1.2e-12 * scale / (1.0 - mdp.gamma()), "bound {}", warm.suboptimality);
+        let loss = v_lu.iter().zip(&v_warm).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(loss <= 2.4e-12 * scale / (1.0 - mdp.gamma()), "the two optimal policies differ in value by {loss}");
     }
 }
 
