@@ -279,10 +279,15 @@ const SPARSE_MAX_DENSITY: f64 = 0.25;
 fn sparse_if_mostly_zero(features: Features) -> Result<Features, MdpError> {
     let (n, k) = (features.n_states(), features.n_features());
     let nonzero: usize = (0..n).map(|s| features.row(s, 0).iter().count()).sum();
-    if nonzero as f64 > SPARSE_MAX_DENSITY * (n * k) as f64 {
+    if !mostly_zero(nonzero, n * k) {
         return Ok(features);
     }
     Features::sparse_state(n, k, (0..n).map(|s| features.row(s, 0).iter().collect::<Vec<_>>()))
+}
+
+/// Whether `nonzero` non-zero entries of `entries` make at most [`SPARSE_MAX_DENSITY`].
+fn mostly_zero(nonzero: usize, entries: usize) -> bool {
+    nonzero as f64 <= SPARSE_MAX_DENSITY * entries as f64
 }
 
 /// A file's dense rows as [`Features`], kept as [`sparse_if_mostly_zero`] keeps them, to
@@ -294,7 +299,7 @@ fn features_from_rows(rows: &[Vec<f64>]) -> Result<Features, MdpError> {
     let k = rows.first().map_or(0, Vec::len);
     if rows.iter().all(|row| row.len() == k) {
         let nonzero: usize = rows.iter().map(|row| row.iter().filter(|v| **v != 0.0).count()).sum();
-        if nonzero as f64 <= SPARSE_MAX_DENSITY * (rows.len() * k) as f64 {
+        if mostly_zero(nonzero, rows.len() * k) {
             let entries =
                 rows.iter().map(|row| row.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(j, &v)| (j, v)));
             if let Ok(features) = Features::sparse_state(rows.len(), k, entries) {
@@ -752,22 +757,20 @@ mod tests {
                 assert!(ra.iter().zip(&rb).all(|(x, y)| x.0 == y.0 && x.1.to_bits() == y.1.to_bits()), "state {s}");
             }
         }
-        let mut bad = rows(&mut rng, 20, 8, 0.1);
-        let originals = bad.clone();
-        let mut cases = Vec::new();
-        bad[3].push(0.0);
-        cases.push(bad.clone());
-        bad = originals.clone();
-        bad[5][2] = 1.5;
-        cases.push(bad.clone());
-        bad = originals.clone();
-        bad[0][7] = f64::NAN;
-        cases.push(bad.clone());
-        bad = originals.clone();
-        bad[9][1] = -0.25;
-        cases.push(bad);
-        cases.push(Vec::new());
-        cases.push(vec![Vec::new(); 4]);
+        let good = rows(&mut rng, 20, 8, 0.1);
+        let spoiled = |spoil: fn(&mut Vec<Vec<f64>>)| {
+            let mut rows = good.clone();
+            spoil(&mut rows);
+            rows
+        };
+        let cases = [
+            spoiled(|rows| rows[3].push(0.0)),
+            spoiled(|rows| rows[5][2] = 1.5),
+            spoiled(|rows| rows[0][7] = f64::NAN),
+            spoiled(|rows| rows[9][1] = -0.25),
+            Vec::new(),
+            vec![Vec::new(); 4],
+        ];
         for rows in &cases {
             let (a, b) = (features_from_rows(rows).unwrap_err(), reference(rows).unwrap_err());
             assert_eq!(a.to_string(), b.to_string());
