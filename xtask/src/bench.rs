@@ -14,8 +14,10 @@
 //!    gamma`), and exact feature expectations by `scipy.sparse.linalg.splu`.
 //! 4. Both run as whole processes (file loading included) on the same file, ours in
 //!    two variants (the command as it is, and with `--planner-tolerance 1e-4`,
-//!    the reference's planner guarantee), three times each (the median is reported),
-//!    the reference once, in the middle of ours. Printed: each time, the ratios, and
+//!    the reference's planner guarantee), and the reference, in three rounds (ours,
+//!    ours, reference), so that a change in the machine's load falls on both sides;
+//!    each side's median is reported, and the reference must give the same distance in
+//!    every round. Printed: each time, the ratios of the medians, and
 //!    the final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30 iterations (ours:
 //!    the `(1 - gamma) t` of the summary that the command prints, `final t = ... ((1 -
 //!    gamma) t = ...)`, seven digits; the command runs without `--json`, whose 1.1 MB
@@ -110,6 +112,9 @@ print(json.dumps({"seconds": time.perf_counter() - start, "t_scaled": (1 - gamma
 /// Projection iterations of the comparison.
 const ITERATIONS: usize = 30;
 
+/// Rounds of (ours, ours, reference); each side's median is reported.
+const ROUNDS: usize = 3;
+
 fn run(command: &mut Command, what: &str) -> Result<String, String> {
     let out = command.output().map_err(|e| format!("{what}: {e}"))?;
     if !out.status.success() {
@@ -136,8 +141,9 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     let bench = root.join("target").join("bench");
     std::fs::create_dir_all(&bench).map_err(|e| format!("{}: {e}", bench.display()))?;
 
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     run(
-        Command::new("cargo").args(["build", "--profile", "dist", "--bin", "apprentice"]).current_dir(root),
+        Command::new(cargo).args(["build", "--profile", "dist", "--bin", "apprentice"]).current_dir(root),
         "cargo build",
     )?;
     let apprentice = root.join("target").join("dist").join("apprentice");
@@ -188,25 +194,32 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         let t_scaled = summary_t_scaled(&out).ok_or_else(|| format!("apprentice learn printed no final t: {out:?}"))?;
         Ok((seconds, t_scaled))
     };
-    // Interleaved (ours, ours, reference, ours, ours), so that a change in the load of the
+    // Interleaved rounds (ours, ours, reference), so that a change in the load of the
     // shared machine falls on both sides.
-    let mut reference_runs = Vec::new();
-    for round in 0..3 {
+    let mut reference_times = Vec::new();
+    let mut reference: Option<serde_json::Value> = None;
+    for _ in 0..ROUNDS {
         for (i, (_, extra)) in variants.iter().enumerate() {
             let (seconds, t) = run_ours(extra)?;
             ours[i].0.push(seconds);
             ours[i].1 = t;
         }
-        if round == 1 {
-            let started = Instant::now();
-            let out = run(Command::new(&venv_python).arg(&script).arg(&grid).arg(&iterations), "reference.py")?;
-            reference_runs.push((started.elapsed().as_secs_f64(), out));
+        let started = Instant::now();
+        let out = run(Command::new(&venv_python).arg(&script).arg(&grid).arg(&iterations), "reference.py")?;
+        reference_times.push(started.elapsed().as_secs_f64());
+        let this: serde_json::Value =
+            serde_json::from_str(out.trim()).map_err(|e| format!("reference.py printed {out:?}: {e}"))?;
+        if let Some(first) = &reference
+            && (first["t_scaled"] != this["t_scaled"] || first["sweeps"] != this["sweeps"])
+        {
+            return Err(format!("reference.py is not deterministic: {first} against {this}"));
         }
+        reference.get_or_insert(this);
     }
-    let (reference_seconds, out) = reference_runs.pop().ok_or("reference.py did not run")?;
-    let reference: serde_json::Value =
-        serde_json::from_str(out.trim()).map_err(|e| format!("reference.py printed {out:?}: {e}"))?;
+    let reference = reference.ok_or("reference.py did not run")?;
     let reference_t = reference["t_scaled"].as_f64().ok_or("reference.py: no t_scaled")?;
+    let reference_seconds = median(reference_times.clone());
+    let listed = |times: &[f64]| times.iter().map(|t| format!("{t:.3}")).collect::<Vec<_>>().join(", ");
 
     println!("128 x 128 gridworld (seed 1), exact expert, projection, {ITERATIONS} iterations, whole processes:");
     println!("| run | seconds | (1 - gamma) t after {ITERATIONS} iterations | ratio (reference / run) |");
@@ -214,15 +227,16 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     for ((name, _), (times, t)) in variants.iter().zip(&ours) {
         let seconds = median(times.clone());
         println!(
-            "| {name} (median of 3: {}) | {seconds:.3} | {t:.4e} | {:.1}x |",
-            times.iter().map(|t| format!("{t:.3}")).collect::<Vec<_>>().join(", "),
+            "| {name} (median of {ROUNDS}: {}) | {seconds:.3} | {t:.4e} | {:.1}x |",
+            listed(times),
             reference_seconds / seconds
         );
     }
     println!(
-        "| numpy/scipy reference (pymdptoolbox rule{}, {} sweeps) | {reference_seconds:.3} | {reference_t:.4e} | 1.0x |",
+        "| numpy/scipy reference (pymdptoolbox rule{}, {} sweeps; median of {ROUNDS}: {}) | {reference_seconds:.3} | {reference_t:.4e} | 1.0x |",
         if reference["pymdptoolbox"].as_bool() == Some(true) { ", its getSpan" } else { ", no pymdptoolbox" },
-        reference["sweeps"]
+        reference["sweeps"],
+        listed(&reference_times)
     );
     Ok(())
 }
