@@ -16,7 +16,7 @@
 //!    two variants (the command as it is, and with `--planner-tolerance 1e-4`,
 //!    the reference's planner guarantee), and the reference, in three rounds (ours,
 //!    ours, reference), so that a change in the machine's load falls on both sides;
-//!    each side's median is reported, and the reference must give the same distance in
+//!    each side's median is reported, and each command must give the same distance in
 //!    every round. Printed: each time, the ratios of the medians, and
 //!    the final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30 iterations (ours:
 //!    the `(1 - gamma) t` of the summary that the command prints, `final t = ... ((1 -
@@ -201,6 +201,9 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     for _ in 0..ROUNDS {
         for (i, (_, extra)) in variants.iter().enumerate() {
             let (seconds, t) = run_ours(extra)?;
+            if !ours[i].0.is_empty() && ours[i].1.to_bits() != t.to_bits() {
+                return Err(format!("apprentice learn is not deterministic: (1 - gamma) t {} against {t}", ours[i].1));
+            }
             ours[i].0.push(seconds);
             ours[i].1 = t;
         }
