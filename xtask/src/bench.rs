@@ -141,7 +141,7 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     let bench = root.join("target").join("bench");
     std::fs::create_dir_all(&bench).map_err(|e| format!("{}: {e}", bench.display()))?;
 
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let cargo = crate::cargo();
     run(
         Command::new(cargo).args(["build", "--profile", "dist", "--bin", "apprentice"]).current_dir(root),
         "cargo build",

@@ -70,13 +70,17 @@ fn main() -> ExitCode {
 }
 
 fn bench() -> Result<(), String> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = std::process::Command::new(cargo)
+    let status = std::process::Command::new(cargo())
         .args(["bench", "-p", "solvers"])
         .current_dir(workspace_root())
         .status()
         .map_err(|e| format!("running cargo bench: {e}"))?;
     if status.success() { Ok(()) } else { Err(format!("cargo bench failed ({status})")) }
+}
+
+/// The cargo that runs xtask (`$CARGO`), else `cargo` from the path.
+fn cargo() -> std::ffi::OsString {
+    std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into())
 }
 
 /// The workspace root (the parent of this crate).

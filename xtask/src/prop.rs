@@ -11,7 +11,6 @@
 
 use std::collections::hash_map::RandomState;
 use std::hash::{BuildHasher, Hasher};
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
@@ -40,8 +39,8 @@ const PROPERTIES: &[Property] = &[
 
 /// Runs every property with `cases` cases each (or its default), and reports.
 pub fn run(cases: Option<u32>) -> Result<(), String> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_owned();
+    let cargo = crate::cargo();
+    let root = crate::workspace_root();
     let seed = match std::env::var("PROPTEST_RNG_SEED") {
         Ok(v) => v.trim().parse::<u64>().map_err(|_| format!("PROPTEST_RNG_SEED={v} is not a u64"))?,
         Err(_) => RandomState::new().build_hasher().finish(),

@@ -312,7 +312,7 @@ pub fn run(args: &Args) -> Result<(), String> {
     let out = args.out.clone().unwrap_or_else(|| root.join("target").join("scale"));
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
 
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let cargo = crate::cargo();
     let status = Command::new(cargo)
         .args(["build", "--profile", "dist", "--bin", "apprentice"])
         .current_dir(&root)
