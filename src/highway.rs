@@ -42,7 +42,7 @@ struct DriveArgs {
     #[arg(long)]
     out: PathBuf,
     /// Length of the drive in seconds (10 ticks per second).
-    #[arg(long, default_value_t = 120.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 120.0, allow_hyphen_values = true)]
     seconds: f64,
     /// Read one action per tick (offroad-left, left, middle, right, offroad-right;
     /// separated by whitespace, `#` starts a comment) instead of the keyboard. The

@@ -67,7 +67,7 @@ struct LearnArgs {
     #[arg(long, value_enum, default_value_t = MethodArg::Projection)]
     method: MethodArg,
     /// Stop when t <= epsilon (unscaled feature expectations); 0 runs all iterations.
-    #[arg(long, default_value_t = irl::Config::default().epsilon, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = irl::Config::default().epsilon, allow_hyphen_values = true)]
     epsilon: f64,
     /// Most planner calls.
     #[arg(long, default_value_t = irl::Config::default().max_iterations)]
@@ -78,7 +78,7 @@ struct LearnArgs {
     /// Accuracy of the planner (value iteration) of projection, max-margin and MWAL,
     /// relative to max|R| / (1 - gamma): each planned policy is certified within
     /// planner_tolerance * max|R| / (1 - gamma) of optimal for its reward.
-    #[arg(long, default_value_t = solvers::ValueIteration::default().tolerance, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = solvers::ValueIteration::default().tolerance, allow_hyphen_values = true)]
     planner_tolerance: f64,
     /// Print exactly one JSON object with the whole run on stdout.
     #[arg(long)]
@@ -130,10 +130,10 @@ struct GridworldArgs {
     #[arg(long, default_value_t = 16)]
     macrocell: usize,
     /// Probability that an action fails and a uniformly random compass move happens.
-    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.3, allow_hyphen_values = true)]
     slip: f64,
     /// Discount factor.
-    #[arg(long, default_value_t = 0.99, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.99, allow_hyphen_values = true)]
     discount: f64,
     /// Seed of the true weights.
     #[arg(long, default_value_t = 0)]

@@ -34,7 +34,9 @@ fn bad_durations_and_outputs() {
     let dir = scratch();
     let d = dir.path();
     let script = write(d, "ok.txt", "right\n");
-    for (seconds, shown) in [("0", "0"), ("-3", "-3"), ("nan", "NaN"), ("inf", "inf"), ("5000", "5000")] {
+    for (seconds, shown) in
+        [("0", "0"), ("-3", "-3"), ("-1e-3", "-0.001"), ("nan", "NaN"), ("inf", "inf"), ("5000", "5000")]
+    {
         check_drive(d, &["--script", &script, "--seconds", seconds], &["--seconds", shown]);
     }
     check_drive(d, &["--script", &script, "--seconds", "abc"], &["--seconds", "abc"]);
