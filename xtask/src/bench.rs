@@ -13,11 +13,13 @@
 //!    stopped by pymdptoolbox's rule (span of the change below `0.01 (1 - gamma) /
 //!    gamma`), and exact feature expectations by `scipy.sparse.linalg.splu`.
 //! 4. Both run as whole processes (file loading included) on the same file, ours in
-//!    two variants (the command as it is, and with `--planner-tolerance 1e-4`,
-//!    the reference's planner guarantee), and the reference, in three rounds (ours,
-//!    ours, reference), so that a change in the machine's load falls on both sides;
-//!    each side's median is reported, and each command must give the same distance in
-//!    every round. Printed: each time, the ratios of the medians, and
+//!    three variants (the command as it is, with `--planner-tolerance 1e-4`,
+//!    the reference's planner guarantee, and the command on one thread), and
+//!    the reference, in three rounds (ours, ours, ours, reference), so that a change
+//!    in the machine's load falls on both sides; each side's median is reported, each
+//!    command must give the same distance in every round, and the one-thread run the
+//!    same distance as the default. Printed: each time, the ratios of the medians,
+//!    the second core's gain, and
 //!    the final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30 iterations (ours:
 //!    the `(1 - gamma) t` of the summary that the command prints, `final t = ... ((1 -
 //!    gamma) t = ...)`, seven digits; the command runs without `--json`, whose 1.1 MB
@@ -112,7 +114,7 @@ print(json.dumps({"seconds": time.perf_counter() - start, "t_scaled": (1 - gamma
 /// Projection iterations of the comparison.
 const ITERATIONS: usize = 30;
 
-/// Rounds of (ours, ours, reference); each side's median is reported.
+/// Rounds of (ours, ours, ours, reference); each side's median is reported.
 const ROUNDS: usize = 3;
 
 fn run(command: &mut Command, what: &str) -> Result<String, String> {
@@ -176,13 +178,22 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     // max|R| / (1 - gamma)), and with the reference's planner guarantee
     // (`--planner-tolerance 1e-4`: each policy within 0.01 max|R| of optimal, as
     // pymdptoolbox's rule with epsilon = 0.01 makes the reference's for max|R| <= 1).
-    let variants: [(&str, &[&str]); 2] =
-        [("apprentice learn", &[]), ("apprentice learn --planner-tolerance 1e-4", &["--planner-tolerance", "1e-4"])];
+    // And the command on one thread (`RAYON_NUM_THREADS=1`): what the second
+    // core gives, and a check that the thread count does not change the numbers.
+    let variants: [(&str, &[&str], Option<&str>); 3] = [
+        ("apprentice learn", &[], None),
+        ("apprentice learn --planner-tolerance 1e-4", &["--planner-tolerance", "1e-4"], None),
+        ("apprentice learn, one thread (RAYON_NUM_THREADS=1)", &[], Some("1")),
+    ];
     let mut ours: Vec<(Vec<f64>, f64)> = vec![(Vec::new(), f64::NAN); variants.len()];
-    let run_ours = |extra: &[&str]| -> Result<(f64, f64), String> {
+    let run_ours = |extra: &[&str], threads: Option<&str>| -> Result<(f64, f64), String> {
+        let mut command = Command::new(&apprentice);
+        if let Some(threads) = threads {
+            command.env("RAYON_NUM_THREADS", threads);
+        }
         let started = Instant::now();
         let out = run(
-            Command::new(&apprentice)
+            command
                 .args(["learn", "--mdp"])
                 .arg(&grid)
                 .args(["--exact-expert", "--method", "projection", "--epsilon", "0"])
@@ -194,13 +205,13 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         let t_scaled = summary_t_scaled(&out).ok_or_else(|| format!("apprentice learn printed no final t: {out:?}"))?;
         Ok((seconds, t_scaled))
     };
-    // Interleaved rounds (ours, ours, reference), so that a change in the load of the
+    // Interleaved rounds (ours x 3, reference), so that a change in the load of the
     // shared machine falls on both sides.
     let mut reference_times = Vec::new();
     let mut reference: Option<serde_json::Value> = None;
     for _ in 0..ROUNDS {
-        for (i, (_, extra)) in variants.iter().enumerate() {
-            let (seconds, t) = run_ours(extra)?;
+        for (i, (_, extra, threads)) in variants.iter().enumerate() {
+            let (seconds, t) = run_ours(extra, *threads)?;
             if !ours[i].0.is_empty() && ours[i].1.to_bits() != t.to_bits() {
                 return Err(format!("apprentice learn is not deterministic: (1 - gamma) t {} against {t}", ours[i].1));
             }
@@ -227,7 +238,7 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     println!("128 x 128 gridworld (seed 1), exact expert, projection, {ITERATIONS} iterations, whole processes:");
     println!("| run | seconds | (1 - gamma) t after {ITERATIONS} iterations | ratio (reference / run) |");
     println!("|---|---:|---:|---:|");
-    for ((name, _), (times, t)) in variants.iter().zip(&ours) {
+    for ((name, _, _), (times, t)) in variants.iter().zip(&ours) {
         let seconds = median(times.clone());
         println!(
             "| {name} (median of {ROUNDS}: {}) | {seconds:.3} | {t:.4e} | {:.1}x |",
@@ -240,6 +251,17 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         if reference["pymdptoolbox"].as_bool() == Some(true) { ", its getSpan" } else { ", no pymdptoolbox" },
         reference["sweeps"],
         listed(&reference_times)
+    );
+    let (two, one) = (&ours[0], &ours[2]);
+    if two.1.to_bits() != one.1.to_bits() {
+        return Err(format!(
+            "apprentice learn depends on the thread count: (1 - gamma) t {} on two threads against {} on one",
+            two.1, one.1
+        ));
+    }
+    println!(
+        "The second core: {:.2}x (one thread's median over the default's), the same (1 - gamma) t on both.",
+        median(one.0.clone()) / median(two.0.clone())
     );
     Ok(())
 }
