@@ -166,3 +166,35 @@ fn bad_gridworld_flags_write_nothing_and_keep_what_was_there() {
     assert_eq!(names, ["grid.json"], "no temporary or partial file is left");
     let _ = random_mdp;
 }
+
+/// `--out` through a symbolic link writes the file it points to (keeping its mode), a
+/// device is written into and never replaced, and a directory is refused.
+#[cfg(unix)]
+#[test]
+fn outputs_follow_links_and_write_into_devices() {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt, symlink};
+    let dir = scratch();
+    let file = dir.path().join("grid.json");
+    std::fs::write(&file, "old").unwrap();
+    std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let link = dir.path().join("link.json");
+    symlink("grid.json", &link).unwrap();
+    common::run_ok(&["gridworld", "--size", "4", "--macrocell", "2", "--out", link.to_str().unwrap()]);
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(written["states"], 16);
+    assert_eq!(std::fs::metadata(&file).unwrap().permissions().mode() & 0o777, 0o600);
+
+    common::run_ok(&["gridworld", "--size", "4", "--macrocell", "2", "--out", "/dev/null"]);
+    assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+    if std::path::Path::new("/dev/full").exists() {
+        check_input_error(&["gridworld", "--size", "4", "--macrocell", "2", "--out", "/dev/full"], &["/dev/full"]);
+        assert!(std::fs::metadata("/dev/full").unwrap().file_type().is_char_device());
+    }
+    let out = dir.path().to_str().unwrap();
+    check_input_error(&["gridworld", "--size", "4", "--macrocell", "2", "--out", out], &["is a directory"]);
+    let mut names: Vec<String> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(names, ["grid.json", "link.json"], "no temporary file is left");
+}
