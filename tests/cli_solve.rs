@@ -114,3 +114,62 @@ fn npz_made_by_numpy_solves_like_its_json_twin() {
     let file: Value = serde_json::from_slice(&std::fs::read(format!("{fixtures}/small.json")).unwrap()).unwrap();
     check_solve_against_lp(&file, None);
 }
+
+/// Discounts close to 1, which the format allows (`[0, 1)`): on a gridworld, value
+/// iteration's sweeps alone did not converge within their limit there ("did not
+/// converge in 1000000 iterations" at 0.99999), and its exact Newton steps now take
+/// over (solvers' `EXACT_STEPS_AFTER`).
+#[test]
+fn solve_is_optimal_with_discounts_close_to_one() {
+    let dir = scratch();
+    for (seed, gamma) in [(40, "0.99999"), (41, "0.9999999")] {
+        let path = dir.path().join(format!("grid-{seed}.json"));
+        let path = path.to_str().unwrap();
+        run_ok(&[
+            "gridworld",
+            "--size",
+            "8",
+            "--macrocell",
+            "4",
+            "--seed",
+            &seed.to_string(),
+            "--discount",
+            gamma,
+            "--out",
+            path,
+        ]);
+        let file: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+        check_solve_is_optimal(&file);
+        check_solve_is_optimal(&random_mdp(seed, 12, 3, 3, gamma.parse().unwrap()));
+    }
+}
+
+/// The LP solver is not accurate enough close to `gamma = 1` (3.8e-4 relative at
+/// 0.99999, where a dense policy iteration in numpy agreed with `solve` to 3e-12), so
+/// the oracle here is Howard's optimality condition, checked by dense linear algebra:
+/// the values are `V^pi` of the returned policy (a dense Gaussian elimination), and no
+/// action improves on it, `Q^pi(s, a) <= V^pi(s)` (to rounding), so `pi` is optimal.
+#[track_caller]
+fn check_solve_is_optimal(file: &Value) {
+    let dir = scratch();
+    let mdp_path = write(dir.path(), "mdp.json", &file.to_string());
+    let out: Value = serde_json::from_str(&run_ok(&["solve", "--mdp", &mdp_path, "--json"])).unwrap();
+    let values = common::floats(&out["values"]);
+    let policy = common::indices(&out["policy"]);
+    let w = common::floats(&file["reward_weights"]);
+    let mdp = dense(file, &w);
+    let n = values.len();
+    let a: Vec<Vec<f64>> = (0..n)
+        .map(|s| (0..n).map(|t| f64::from(u8::from(s == t)) - mdp.gamma * mdp.p[s][policy[s]][t]).collect())
+        .collect();
+    let v_pi = common::dense_solve(a, mdp.r.clone());
+    let err = relative_error(&values, &v_pi);
+    assert!(err <= VALUE_TOLERANCE, "gamma {}: values differ from V^pi by {err:e} relative", mdp.gamma);
+    let scale = v_pi.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+    for s in 0..n {
+        for (action, row) in mdp.p[s].iter().enumerate() {
+            let q = mdp.r[s] + mdp.gamma * row.iter().zip(&v_pi).map(|(p, v)| p * v).sum::<f64>();
+            assert!(q - v_pi[s] <= 1e-10 * scale, "gamma {}: state {s}, action {action} improves on pi", mdp.gamma);
+        }
+    }
+}

@@ -89,6 +89,15 @@
 //! and checks (not the multigrid's inner iterations). [`Planner::prepare`] builds the
 //! successor-major layout and the multigrid hierarchy once per MDP.
 //!
+//! ## Exact Newton steps (discounts close to 1)
+//! Sweeps alone need about `log(1 / tolerance) / (1 - gamma)` of them on an MDP that
+//! mixes slowly (a gridworld), over the default `max_iterations` of a million from
+//! `gamma = 0.99999`. So a smaller MDP that has swept 10,000 times without passing the
+//! rule takes the same Newton step exactly instead, one sparse LU of `I - gamma P_pi`
+//! (the values become `V^pi` of the greedy policy), every 16 sweeps from then on: policy
+//! iteration's steps with the same certificate. At `gamma = 0.99` no plan comes near
+//! that many sweeps, so those runs are unchanged.
+//!
 //! # Policy iteration
 //! Starts from the greedy policy w.r.t. the warm start (or w.r.t. zero values, i.e. the
 //! immediate reward), evaluates it exactly, and switches a state's action only if some

@@ -1,6 +1,6 @@
 //! Gauss-Seidel value iteration with a certified stopping rule.
 
-use mdp_core::{IterativeEvaluator, Policy, Reward, TabularMdp};
+use mdp_core::{Evaluator, IterativeEvaluator, Policy, Reward, TabularMdp};
 
 use crate::backup::{WARM_START, check_inputs, jacobi, with_terms};
 use crate::kernel::{Kernel, SuccessorMajor, with_kernel};
@@ -68,6 +68,9 @@ impl ValueIteration {
         let mut check = warm.is_some();
         let mut forward = true;
         let mut since_check = 0;
+        // Exact Newton steps for a small MDP whose sweeps alone are too slow (see
+        // `EXACT_STEPS_AFTER`), built at the first.
+        let mut exact: Option<Evaluator<'_>> = None;
         loop {
             // The last allowed sweep is always a check, so that a failure reports a bound.
             if check || iterations + 1 == self.max_iterations {
@@ -104,6 +107,20 @@ impl ValueIteration {
                     since_check = 0;
                     continue;
                 }
+                if exact.is_some() || iterations >= EXACT_STEPS_AFTER {
+                    // The same Newton step, exact (one sparse LU): `V` becomes `V^pi`.
+                    let evaluator = match &mut exact {
+                        Some(evaluator) => evaluator,
+                        None => exact.insert(Evaluator::new(mdp)?),
+                    };
+                    next.iter_mut().zip(&values).for_each(|(r, v)| *r -= v);
+                    let policy = Policy::deterministic(actions.clone(), mdp.n_actions())?;
+                    let step = evaluator.factorize(&policy)?.values_for(&next);
+                    values.iter_mut().zip(&step).for_each(|(v, e)| *v += e);
+                    check = false;
+                    since_check = 0;
+                    continue;
+                }
                 // Keep the Jacobi step, moved down to its MacQueen lower bound
                 // `T V + gamma lo / (1 - gamma) <= V*`. That vector `W` is a sub-solution,
                 // `T W >= W` (since `T T V - T V >= gamma P_pi (T V - V) >= gamma lo`), so the
@@ -122,7 +139,10 @@ impl ValueIteration {
             since_check += 1;
             // The sweep's own change is not a certificate (it is not `T V - V` for one
             // `V`) but predicts it: check when it would pass.
-            check = weight * (hi - lo) <= target || (accelerator.is_some() && since_check >= CORRECTION_EVERY);
+            let stepping = accelerator.is_some() || exact.is_some();
+            check = weight * (hi - lo) <= target
+                || (stepping && since_check >= CORRECTION_EVERY)
+                || (!stepping && iterations == EXACT_STEPS_AFTER);
         }
     }
 }
@@ -142,6 +162,14 @@ const CORRECTION_MAX_ITERATIONS: usize = 15;
 
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
 pub const ACCELERATION_MIN_STATES: usize = 4096;
+
+/// Sweeps after which an MDP of fewer than [`ACCELERATION_MIN_STATES`] states takes
+/// exact Newton (policy iteration) steps, one sparse LU each, every
+/// [`CORRECTION_EVERY`] sweeps: sweeps alone need about `log(1 / tolerance) / (1 -
+/// gamma)` of them, more than the default `max_iterations` for `gamma` of `0.99999`
+/// and above. At `gamma = 0.99` a plan takes a few thousand at most, so no such plan
+/// reaches this.
+const EXACT_STEPS_AFTER: usize = 10_000;
 
 /// Chains of updates interleaved by [`sweep`].
 const LANES: usize = 2;
@@ -594,6 +622,45 @@ mod tests {
             }
             split.merge(&mut values);
             assert!(values.iter().zip(&plain).all(|(x, y)| x.to_bits() == y.to_bits()), "jump {jump}");
+        }
+    }
+
+    /// Discounts close to 1: the sweeps alone would need about `log(1 / tolerance) /
+    /// (1 - gamma)` of them (over the default limit from `0.99999`), so after
+    /// `EXACT_STEPS_AFTER` the plan takes exact Newton steps. Checked against the line's
+    /// closed form `V*(s) = gamma^(2 - s) / (1 - gamma)` and against policy iteration.
+    #[test]
+    fn discounts_close_to_one_converge_by_exact_steps() {
+        for gamma in [0.99999, 0.9999999, 1.0 - 1e-12] {
+            let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+            let mdp = TabularMdp::new(
+                3,
+                2,
+                gamma,
+                vec![1.0, 0.0, 0.0],
+                [t(0, 0, 0), t(0, 1, 1), t(1, 0, 0), t(1, 1, 2), t(2, 0, 1), t(2, 1, 2)],
+            )
+            .unwrap();
+            let reward = line().1;
+            let plan = ValueIteration::default().plan(&mdp, &reward, None).unwrap();
+            assert!(plan.iterations > EXACT_STEPS_AFTER, "gamma {gamma}: {} sweeps", plan.iterations);
+            assert!(plan.iterations < EXACT_STEPS_AFTER + 100, "gamma {gamma}: {} sweeps", plan.iterations);
+            assert_eq!(plan.policy.as_deterministic(), Some(&[1, 1, 1][..]));
+            let target = ValueIteration::default().tolerance / (1.0 - gamma);
+            for s in 0..3 {
+                let exact = gamma.powi(2 - s as i32) / (1.0 - gamma);
+                assert!(
+                    (plan.values[s] - exact).abs() <= target,
+                    "gamma {gamma}, state {s}: {} against {exact}",
+                    plan.values[s]
+                );
+            }
+            assert!(plan.suboptimality <= target);
+            // Policy iteration's tie threshold, `1e-12 max|R| / (1 - gamma)`, is 1 at the last.
+            if gamma < 0.9999999 + 1e-12 {
+                let pi = crate::PolicyIteration::default().plan(&mdp, &reward, None).unwrap();
+                assert_eq!(pi.policy, plan.policy, "gamma {gamma}");
+            }
         }
     }
 }
