@@ -93,7 +93,7 @@ struct SampleArgs {
     /// Reward weights of the expert (default: the MDP file's reward_weights).
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Number of trajectories m.
+    /// Number of trajectories m (with the horizon, at most 100,000,000 steps in all).
     #[arg(long)]
     trajectories: usize,
     /// Steps per trajectory (default: ceil(log_gamma 0.01), footnote 4's horizon for an
@@ -299,6 +299,9 @@ fn default_horizon(gamma: f64) -> usize {
     mdp_core::epsilon_horizon(gamma, 0.01 / (1.0 - gamma)).expect("gamma was validated")
 }
 
+/// Most steps `apprentice sample` writes, over all its trajectories.
+const MAX_SAMPLE_STEPS: usize = 100_000_000;
+
 fn sample(args: &SampleArgs) -> Result<(), Failure> {
     use rand::SeedableRng;
     if args.trajectories == 0 {
@@ -308,10 +311,20 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
         return Err(input("--horizon must be at least 1"));
     }
     let file = format::read_mdp(&args.mdp)?;
+    let horizon = args.horizon.unwrap_or_else(|| default_horizon(file.mdp.gamma()));
+    match args.trajectories.checked_mul(horizon) {
+        Some(steps) if steps <= MAX_SAMPLE_STEPS => {}
+        _ => {
+            let default = if args.horizon.is_none() { " (the default for this discount)" } else { "" };
+            return Err(input(format!(
+                "--trajectories {} x --horizon {horizon}{default} is more than the {MAX_SAMPLE_STEPS} steps that sample writes at most",
+                args.trajectories
+            )));
+        }
+    }
     let w = weights(&file, &args.mdp, args.weights.as_deref())?;
     let reward = file.features.reward(&w).map_err(input)?;
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
-    let horizon = args.horizon.unwrap_or_else(|| default_horizon(file.mdp.gamma()));
     let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let trajectories = mdp_core::sample_trajectories(&file.mdp, &plan.policy, args.trajectories, horizon, &mut rng);
     let bytes = serde_json::to_vec(&format::demos_to_json(&trajectories)).map_err(internal)?;

@@ -235,6 +235,18 @@ fn bad_demonstrations_and_flags() {
     let path = write(dir.path(), "nw.json", &no_weights.to_string());
     check_input_error(&["learn", "--mdp", &path, "--exact-expert"], &["no reward_weights"]);
     check_input_error(&["sample", "--mdp", &mdp, "--trajectories", "0", "--out", "x.json"], &["--trajectories"]);
+    // Sizes that do not fit: an error before any work, not a panic or an abort.
+    let huge = usize::MAX.to_string();
+    for (m, h) in [("1", huge.as_str()), (huge.as_str(), "1"), ("1000000000", "1"), ("10001", "10000")] {
+        check_input_error(
+            &["sample", "--mdp", &mdp, "--trajectories", m, "--horizon", h, "--out", "x.json"],
+            &["more than the 100000000 steps"],
+        );
+    }
+    check_input_error(
+        &["sample", "--mdp", &mdp, "--trajectories", "100000000", "--out", "x.json"],
+        &["(the default for this discount)"],
+    );
 }
 
 #[test]
