@@ -222,18 +222,24 @@ fn print(bytes: &[u8]) -> Result<(), Failure> {
 }
 
 /// The reward weights from `--weights` or the MDP file.
-fn weights(file: &MdpFile, mdp_path: &Path, weights: Option<&Path>) -> Result<Vec<f64>, Failure> {
+/// The weights of `--weights`, else the MDP file's `reward_weights`; `hint` says what
+/// to do without either.
+fn weights(file: &MdpFile, mdp_path: &Path, weights: Option<&Path>, hint: &str) -> Result<Vec<f64>, Failure> {
     match weights {
         Some(path) => Ok(format::read_weights(path, file.features.n_features())?),
-        None => file.reward_weights.clone().ok_or_else(|| {
-            Failure::Input(format!("{}: no reward_weights in the file; pass --weights FILE", mdp_path.display()))
-        }),
+        None => file
+            .reward_weights
+            .clone()
+            .ok_or_else(|| Failure::Input(format!("{}: no reward_weights in the file; {hint}", mdp_path.display()))),
     }
 }
 
+/// What `solve` and `sample` say without weights.
+const PASS_WEIGHTS: &str = "pass --weights FILE";
+
 fn solve(args: &SolveArgs) -> Result<(), Failure> {
     let file = format::read_mdp(&args.mdp)?;
-    let w = weights(&file, &args.mdp, args.weights.as_deref())?;
+    let w = weights(&file, &args.mdp, args.weights.as_deref(), PASS_WEIGHTS)?;
     let reward = file.features.reward(&w).map_err(input)?;
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let objective = mdp_core::objective(&file.mdp, &plan.values);
@@ -322,7 +328,7 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
             )));
         }
     }
-    let w = weights(&file, &args.mdp, args.weights.as_deref())?;
+    let w = weights(&file, &args.mdp, args.weights.as_deref(), PASS_WEIGHTS)?;
     let reward = file.features.reward(&w).map_err(input)?;
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
@@ -353,7 +359,7 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
             irl::mu_expert_empirical(mdp, features, &trajectories).map_err(input)?
         }
         None => {
-            let w = weights(&file, &args.mdp, None)?;
+            let w = weights(&file, &args.mdp, None, "--exact-expert plans for them; learn from --demos FILE instead")?;
             let plan = solvers::optimal_plan(mdp, &features.reward(&w).map_err(input)?).map_err(internal)?;
             irl::mu_expert_exact(mdp, features, &plan.policy).map_err(internal)?
         }

@@ -233,7 +233,9 @@ fn bad_demonstrations_and_flags() {
     let mut no_weights = file.clone();
     no_weights.as_object_mut().unwrap().remove("reward_weights");
     let path = write(dir.path(), "nw.json", &no_weights.to_string());
-    check_input_error(&["learn", "--mdp", &path, "--exact-expert"], &["no reward_weights"]);
+    check_input_error(&["learn", "--mdp", &path, "--exact-expert"], &["no reward_weights", "--demos"]);
+    let output = common::run(&["learn", "--mdp", &path, "--exact-expert"]);
+    assert!(!String::from_utf8_lossy(&output.stderr).contains("--weights"), "learn has no --weights flag");
     check_input_error(&["sample", "--mdp", &mdp, "--trajectories", "0", "--out", "x.json"], &["--trajectories"]);
     // Sizes that do not fit: an error before any work, not a panic or an abort.
     let huge = usize::MAX.to_string();
