@@ -64,7 +64,7 @@ pub struct MdpFile {
 
 /// The JSON MDP file, field by field (see `docs/formats.md`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, expecting = "an mdp object (docs/formats.md)")]
 pub struct MdpJson {
     /// Number of states.
     pub states: usize,
@@ -96,7 +96,7 @@ pub enum FeaturesJson {
 
 /// The sparse form of the `features` field.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, expecting = "an object {\"n_features\": k, \"rows\": [...]}")]
 pub struct SparseFeaturesJson {
     /// The dimension `k`.
     pub n_features: usize,
@@ -180,9 +180,23 @@ pub fn read_mdp(path: &Path) -> Result<MdpFile> {
     if is_zip || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz")) {
         read_npz(path, io::Cursor::new(bytes))
     } else {
+        require_object(path, &bytes)?;
         let json: MdpJson = parse_json(path, &bytes)?;
         drop(bytes); // the file's text is not needed any more (hundreds of MB at scale)
         mdp_from_json(path, json)
+    }
+}
+
+/// The files' top level is an object with named fields. Refused here because serde
+/// would also read a struct from an array of its fields in order (`[3, 2, 0.9, ...]`),
+/// which the format does not allow.
+fn require_object(path: &Path, bytes: &[u8]) -> Result<()> {
+    match bytes.iter().find(|b| !b.is_ascii_whitespace()) {
+        Some(b'[') => Err(FormatError::invalid(
+            path,
+            "expected a json object with named fields (docs/formats.md), found an array",
+        )),
+        _ => Ok(()),
     }
 }
 
@@ -618,7 +632,7 @@ fn compact(x: f64) -> String {
 
 /// The demonstrations file: `{"trajectories": [{"states": [..], "actions": [..]}, ..]}`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, expecting = "a demonstrations object {\"trajectories\": [...]}")]
 pub struct DemosJson {
     /// The trajectories.
     pub trajectories: Vec<TrajectoryJson>,
@@ -627,6 +641,7 @@ pub struct DemosJson {
 /// One trajectory of a demonstrations file; extra fields (such as per-step features)
 /// are kept but not read.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(expecting = "a trajectory object {\"states\": [...]}")]
 pub struct TrajectoryJson {
     /// Visited states.
     pub states: Vec<usize>,
@@ -646,6 +661,7 @@ pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: us
     if bytes.is_empty() {
         return Err(FormatError::invalid(path, "file is empty"));
     }
+    require_object(path, &bytes)?;
     let demos: DemosJson = parse_json(path, &bytes)?;
     if demos.trajectories.is_empty() {
         return Err(FormatError::invalid(path, "demonstrations hold no trajectory"));

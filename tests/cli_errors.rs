@@ -41,7 +41,13 @@ fn unreadable_files() {
     check_mdp_text("", &["bad.json", "empty"]);
     check_mdp_text("{\"states\": 3, \"actions\": 2, \"disc", &["bad.json", "truncated"]);
     check_mdp_text("{states: 3}", &["bad.json", "invalid json", "line 1"]);
-    check_mdp_text("[1, 2, 3]", &["bad.json"]);
+    check_mdp_text("[1, 2, 3]", &["bad.json", "expected a json object with named fields", "found an array"]);
+    // The fields in order, without their names, are not the format either (serde would
+    // read them as the struct), and no internal type name reaches the user.
+    let positional = r#"[3, 2, 0.9, [1, 0, 0], [[0, 0, 1, 0.7], [0, 0, 0, 0.3], [0, 1, 1, 1], [1, 0, 2, 1],
+        [1, 1, 0, 1], [2, 0, 2, 1], [2, 1, 2, 1]], [[1, 0], [0, 1], [0, 0]], [0.5, -0.5]]"#;
+    check_mdp_text(positional, &["bad.json", "found an array"]);
+    check_mdp_text("\"mdp\"", &["bad.json", "expected an mdp object"]);
     check_mdp_text("\u{0}\u{1}\u{2}binary", &["bad.json"]);
     let truncated = valid().to_string();
     check_mdp_text(&truncated[..truncated.len() / 2], &["truncated"]);

@@ -215,6 +215,8 @@ fn bad_demonstrations_and_flags() {
     );
     check(json!({"trajectories": [{"states": [-1]}]}), &["trajectories[0].states[0]"]);
     check(json!({"trajectory": []}), &["unknown field", "trajectory"]);
+    check(json!([[{"states": [0, 1]}]]), &["expected a json object with named fields", "found an array"]);
+    check(json!({"trajectories": [[[0, 1]]]}), &["trajectories[0]", "expected a trajectory object"]);
     let empty = write(dir.path(), "empty.json", "");
     check_input_error(&["learn", "--mdp", &mdp, "--demos", &empty], &["empty.json", "empty"]);
     check_input_error(&["learn", "--mdp", &mdp], &["--demos", "--exact-expert"]);
