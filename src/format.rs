@@ -667,14 +667,26 @@ pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: us
         return Err(FormatError::invalid(path, "demonstrations hold no trajectory"));
     }
     for (i, t) in demos.trajectories.iter().enumerate() {
-        let rows = t.extra.get("features").and_then(serde_json::Value::as_array).map_or(&[][..], Vec::as_slice);
-        if let Some((step, row)) = rows.iter().enumerate().find(|(_, r)| r.as_array().map(Vec::len) != Some(n_features))
-        {
-            let got = row.as_array().map_or_else(|| "not an array".to_owned(), |r| format!("{} values", r.len()));
+        let Some(features) = t.extra.get("features") else { continue };
+        let rows = features.as_array().ok_or_else(|| {
+            FormatError::invalid(path, format!("trajectory {i}: features is not a list of per-step vectors"))
+        })?;
+        if rows.len() != t.states.len() {
             return Err(FormatError::invalid(
                 path,
-                format!("trajectory {i}, step {step}: features has {got}, expected {n_features} (the mdp's k)"),
+                format!("trajectory {i} has {} feature vectors for {} states", rows.len(), t.states.len()),
             ));
+        }
+        for (step, row) in rows.iter().enumerate() {
+            let numbers = row.as_array().filter(|r| r.iter().all(serde_json::Value::is_number));
+            let problem = match numbers {
+                None => "is not a list of numbers".to_owned(),
+                Some(r) if r.len() != n_features => {
+                    format!("has {} values, expected {n_features} (the mdp's k)", r.len())
+                }
+                Some(_) => continue,
+            };
+            return Err(FormatError::invalid(path, format!("trajectory {i}, step {step}: features {problem}")));
         }
     }
     let trajectories: Vec<Trajectory> =

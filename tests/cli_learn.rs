@@ -213,6 +213,15 @@ fn bad_demonstrations_and_flags() {
         json!({"trajectories": [{"states": [1, 2], "features": [[0, 1], [0, 1, 1]]}]}),
         &["trajectory 0, step 1: features has 3 values, expected 2"],
     );
+    check(
+        json!({"trajectories": [{"states": [1, 2], "features": [[0, 1]]}]}),
+        &["trajectory 0 has 1 feature vectors for 2 states"],
+    );
+    check(
+        json!({"trajectories": [{"states": [1], "features": [["a", "b"]]}]}),
+        &["trajectory 0, step 0: features is not a list of numbers"],
+    );
+    check(json!({"trajectories": [{"states": [1], "features": 3}]}), &["trajectory 0: features is not a list"]);
     check(json!({"trajectories": [{"states": [-1]}]}), &["trajectories[0].states[0]"]);
     check(json!({"trajectory": []}), &["unknown field", "trajectory"]);
     check(json!([[{"states": [0, 1]}]]), &["expected a json object with named fields", "found an array"]);
