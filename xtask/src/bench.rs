@@ -187,10 +187,13 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     ];
     let mut ours: Vec<(Vec<f64>, f64)> = vec![(Vec::new(), f64::NAN); variants.len()];
     let run_ours = |extra: &[&str], threads: Option<&str>| -> Result<(f64, f64), String> {
+        // The default variants run with rayon's default (all cores), whatever the
+        // caller's environment says.
         let mut command = Command::new(&apprentice);
-        if let Some(threads) = threads {
-            command.env("RAYON_NUM_THREADS", threads);
-        }
+        match threads {
+            Some(threads) => command.env("RAYON_NUM_THREADS", threads),
+            None => command.env_remove("RAYON_NUM_THREADS"),
+        };
         let started = Instant::now();
         let out = run(
             command
