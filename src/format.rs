@@ -67,8 +67,10 @@ pub struct MdpFile {
 #[serde(deny_unknown_fields, expecting = "an mdp object (docs/formats.md)")]
 pub struct MdpJson {
     /// Number of states.
+    #[serde(deserialize_with = "integer")]
     pub states: usize,
     /// Number of actions.
+    #[serde(deserialize_with = "integer")]
     pub actions: usize,
     /// Discount factor in `[0, 1)`.
     pub discount: f64,
@@ -81,6 +83,52 @@ pub struct MdpJson {
     /// The true weights, `k` values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reward_weights: Option<Vec<f64>>,
+}
+
+/// A count or an index: a non-negative integer, written `3` or `3.0` (JSON Schema's
+/// `integer`, which the schema of docs/formats.md uses, takes both).
+struct Integer(usize);
+
+impl<'de> Deserialize<'de> for Integer {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        use serde::de::{Error, Unexpected};
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Integer;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a non-negative integer")
+            }
+            fn visit_u64<E: Error>(self, v: u64) -> std::result::Result<Integer, E> {
+                usize::try_from(v).map(Integer).map_err(|_| E::invalid_value(Unexpected::Unsigned(v), &self))
+            }
+            fn visit_i64<E: Error>(self, v: i64) -> std::result::Result<Integer, E> {
+                usize::try_from(v).map(Integer).map_err(|_| E::invalid_value(Unexpected::Signed(v), &self))
+            }
+            fn visit_f64<E: Error>(self, v: f64) -> std::result::Result<Integer, E> {
+                // Integral and exact in f64 (below 2^53).
+                if v.fract() == 0.0 && (0.0..9_007_199_254_740_992.0).contains(&v) {
+                    Ok(Integer(v as usize))
+                } else {
+                    Err(E::invalid_value(Unexpected::Float(v), &self))
+                }
+            }
+        }
+        deserializer.deserialize_any(Visitor)
+    }
+}
+
+fn integer<'de, D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<usize, D::Error> {
+    Integer::deserialize(deserializer).map(|i| i.0)
+}
+
+fn integers<'de, D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Vec<usize>, D::Error> {
+    Vec::<Integer>::deserialize(deserializer).map(|v| v.into_iter().map(|i| i.0).collect())
+}
+
+fn optional_integers<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<Vec<usize>>, D::Error> {
+    integers(deserializer).map(Some)
 }
 
 /// The `features` field of a JSON MDP file: one row of `k` values per state, or the
@@ -99,6 +147,7 @@ pub enum FeaturesJson {
 #[serde(deny_unknown_fields, expecting = "an object {\"n_features\": k, \"rows\": [...]}")]
 pub struct SparseFeaturesJson {
     /// The dimension `k`.
+    #[serde(deserialize_with = "integer")]
     pub n_features: usize,
     /// One list of `[feature index, value]` pairs per state; unlisted features are 0.
     pub rows: Vec<Vec<FeaturePair>>,
@@ -644,9 +693,10 @@ pub struct DemosJson {
 #[serde(expecting = "a trajectory object {\"states\": [...]}")]
 pub struct TrajectoryJson {
     /// Visited states.
+    #[serde(deserialize_with = "integers")]
     pub states: Vec<usize>,
     /// Actions taken, one per state (optional).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "optional_integers")]
     pub actions: Option<Vec<usize>>,
     /// Anything else a producer recorded.
     #[serde(flatten)]

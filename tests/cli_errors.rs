@@ -33,7 +33,14 @@ fn with(field: &str, value: Value) -> Value {
 fn the_valid_file_is_valid() {
     let dir = scratch();
     let path = write(dir.path(), "ok.json", &valid().to_string());
-    common::run_ok(&["solve", "--mdp", &path, "--json"]);
+    let out = common::run_ok(&["solve", "--mdp", &path, "--json"]);
+    // Counts written as integral floats are integers too (JSON Schema's `integer`, the
+    // schema of docs/formats.md): the same file with `3.0` and `2.0` solves the same.
+    let mut floats = valid();
+    floats["states"] = json!(3.0);
+    floats["actions"] = json!(2.0);
+    let path = write(dir.path(), "floats.json", &floats.to_string());
+    assert_eq!(common::run_ok(&["solve", "--mdp", &path, "--json"]), out);
 }
 
 #[test]
@@ -92,7 +99,9 @@ fn bad_indices() {
     file["transitions"][2] = json!([0.5, 1, 2, 1.0]);
     check_mdp(file, &["transition row 2", "state 0.5 is not a non-negative integer"]);
     check_mdp(with("states", json!(0)), &["at least one state"]);
-    check_mdp(with("actions", json!(-2)), &["actions"]);
+    check_mdp(with("actions", json!(-2)), &["actions", "invalid value: integer `-2`, expected a non-negative integer"]);
+    check_mdp(with("states", json!(3.5)), &["states", "floating point `3.5`, expected a non-negative integer"]);
+    check_mdp(with("states", json!("3")), &["states", "expected a non-negative integer"]);
     // A hundred bytes claiming 10^11 actions: an error, not an allocation failure.
     check_mdp(with("actions", json!(100_000_000_000u64)), &["transition row (state 0, action 2) sums to 0"]);
 }

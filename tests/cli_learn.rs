@@ -222,7 +222,20 @@ fn bad_demonstrations_and_flags() {
         &["trajectory 0, step 0: features is not a list of numbers"],
     );
     check(json!({"trajectories": [{"states": [1], "features": 3}]}), &["trajectory 0: features is not a list"]);
-    check(json!({"trajectories": [{"states": [-1]}]}), &["trajectories[0].states[0]"]);
+    check(
+        json!({"trajectories": [{"states": [-1]}]}),
+        &["trajectories[0].states[0]", "expected a non-negative integer"],
+    );
+    check(json!({"trajectories": [{"states": [0, 1], "actions": [0, 0.5]}]}), &["trajectories[0].actions[1]", "0.5"]);
+    // Integral floats are integers: the same demonstrations written `2.0` learn the same.
+    let learned = |demos: Value| {
+        let path = write(dir.path(), "demos.json", &demos.to_string());
+        common::run_ok(&["learn", "--mdp", &mdp, "--demos", &path, "--max-iterations", "3", "--json"])
+    };
+    assert_eq!(
+        learned(json!({"trajectories": [{"states": [0, 1, 2.0], "actions": [0, 1.0, 0]}]})),
+        learned(json!({"trajectories": [{"states": [0, 1, 2], "actions": [0, 1, 0]}]}))
+    );
     check(json!({"trajectory": []}), &["unknown field", "trajectory"]);
     check(json!([[{"states": [0, 1]}]]), &["expected a json object with named fields", "found an array"]);
     check(json!({"trajectories": [[[0, 1]]]}), &["trajectories[0]", "expected a trajectory object"]);
