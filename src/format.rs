@@ -219,14 +219,19 @@ impl<'de> Deserialize<'de> for FeaturesJson {
     }
 }
 
+/// An `.npz` file, by its name or its zip signature.
+fn is_npz(path: &Path, bytes: &[u8]) -> bool {
+    let is_zip = bytes.starts_with(b"PK\x03\x04") || bytes.starts_with(b"PK\x05\x06");
+    is_zip || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz"))
+}
+
 /// Reads an MDP file: `.npz` by extension (or by its zip signature), JSON otherwise.
 pub fn read_mdp(path: &Path) -> Result<MdpFile> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::Io { path: path.to_owned(), source })?;
     if bytes.is_empty() {
         return Err(FormatError::invalid(path, "file is empty"));
     }
-    let is_zip = bytes.starts_with(b"PK\x03\x04") || bytes.starts_with(b"PK\x05\x06");
-    if is_zip || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz")) {
+    if is_npz(path, &bytes) {
         read_npz(path, io::Cursor::new(bytes))
     } else {
         require_object(path, &bytes)?;
@@ -421,7 +426,8 @@ fn check_weights(path: &Path, what: &str, w: Vec<f64>, k: usize) -> Result<Vec<f
 }
 
 /// Reads a weights file: a JSON array of `k` numbers, or an object with a
-/// `reward_weights` array (so an MDP file can serve as its own weights file).
+/// `reward_weights` array (so an MDP file can serve as its own weights file), or an
+/// `.npz` MDP file with a `reward_weights` array.
 pub fn read_weights(path: &Path, k: usize) -> Result<Vec<f64>> {
     #[derive(Deserialize)]
     #[serde(untagged)]
@@ -432,6 +438,12 @@ pub fn read_weights(path: &Path, k: usize) -> Result<Vec<f64>> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::Io { path: path.to_owned(), source })?;
     if bytes.is_empty() {
         return Err(FormatError::invalid(path, "file is empty"));
+    }
+    if is_npz(path, &bytes) {
+        let w = read_npz(path, io::Cursor::new(bytes))?
+            .reward_weights
+            .ok_or_else(|| FormatError::invalid(path, "no reward_weights array in this npz file"))?;
+        return check_weights(path, "reward_weights", w, k);
     }
     let _: serde_json::Value = parse_json(path, &bytes)?;
     let w = match serde_json::from_slice::<WeightsJson>(&bytes) {
@@ -452,6 +464,14 @@ pub fn read_weights(path: &Path, k: usize) -> Result<Vec<f64>> {
 fn read_npz<R: Read + Seek>(path: &Path, reader: R) -> Result<MdpFile> {
     let mut archive = npyz::npz::NpzArchive::new(reader)
         .map_err(|e| FormatError::invalid(path, format!("not a readable npz archive ({e})")))?;
+    // As the JSON form refuses unknown fields, a misspelt array is an error, not ignored.
+    const ARRAYS: [&str; 5] = ["P", "phi", "initial", "discount", "reward_weights"];
+    if let Some(unknown) = archive.array_names().find(|name| !ARRAYS.contains(name)) {
+        return Err(FormatError::invalid(
+            path,
+            format!("unknown array `{unknown}`, expected {}", ARRAYS.map(|a| format!("`{a}`")).join(", ")),
+        ));
+    }
     let (p_shape, p) = npz_array(path, &mut archive, "P")?.ok_or_else(|| missing(path, "P"))?;
     let (phi_shape, phi) = npz_array(path, &mut archive, "phi")?.ok_or_else(|| missing(path, "phi"))?;
     let (d_shape, initial) = npz_array(path, &mut archive, "initial")?.ok_or_else(|| missing(path, "initial"))?;

@@ -150,6 +150,16 @@ fn bad_npz_files() {
     check("bad_rowsum.npz", &["transition row (state 2, action 0) sums to 0.9"]);
     check("bad_shape.npz", &["array P has shape [2, 3, 4]"]);
     check("bad_missing.npz", &["no array \"phi\""]);
+    check("bad_extra.npz", &["unknown array `reward_weight`", "`reward_weights`"]);
+    // An .npz MDP file serves as a weights file too (its reward_weights), as a JSON one does.
+    let small = format!("{fixtures}/small.json");
+    let own = common::run_ok(&["solve", "--mdp", &small, "--json"]);
+    let from_npz = common::run_ok(&["solve", "--mdp", &small, "--json", "--weights", &format!("{fixtures}/small.npz")]);
+    assert_eq!(own, from_npz);
+    check_input_error(
+        &["solve", "--mdp", &small, "--weights", &format!("{fixtures}/no_weights.npz")],
+        &["no_weights.npz", "no reward_weights array"],
+    );
     let dir = scratch();
     let bytes = std::fs::read(format!("{fixtures}/small.npz")).unwrap();
     let truncated = dir.path().join("truncated.npz");
