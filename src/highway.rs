@@ -50,7 +50,7 @@ struct DriveArgs {
     #[arg(long)]
     script: Option<PathBuf>,
     /// Seed of the traffic.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_hyphen_values = true)]
     seed: u64,
 }
 
@@ -66,10 +66,10 @@ struct LearnArgs {
     #[arg(long)]
     render: Option<PathBuf>,
     /// Planner calls of the learning loop (the paper's 30).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, allow_hyphen_values = true)]
     iterations: usize,
     /// Seed of the random first policy, the Monte Carlo drives and the animation.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_hyphen_values = true)]
     seed: u64,
 }
 

@@ -67,13 +67,14 @@ struct LearnArgs {
     #[arg(long, value_enum, default_value_t = MethodArg::Projection)]
     method: MethodArg,
     /// Stop when t <= epsilon (unscaled feature expectations); 0 runs all iterations.
+    /// For mwal its accuracy (positive), for maxent its gradient tolerance.
     #[arg(long, default_value_t = irl::Config::default().epsilon, allow_hyphen_values = true)]
     epsilon: f64,
     /// Most planner calls.
-    #[arg(long, default_value_t = irl::Config::default().max_iterations)]
+    #[arg(long, default_value_t = irl::Config::default().max_iterations, allow_hyphen_values = true)]
     max_iterations: usize,
     /// Seed of the random initial policy pi^(0).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_hyphen_values = true)]
     seed: u64,
     /// Accuracy of the planner (value iteration) of projection, max-margin and MWAL,
     /// relative to max|R| / (1 - gamma): each planned policy is certified within
@@ -94,14 +95,14 @@ struct SampleArgs {
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Number of trajectories m (with the horizon, at most 100,000,000 steps in all).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     trajectories: usize,
     /// Steps per trajectory (default: ceil(log_gamma 0.01), footnote 4's horizon for an
     /// error of 0.01 in the (1 - gamma)-scaled feature expectations).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     horizon: Option<usize>,
     /// Seed of the sampling RNG.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_hyphen_values = true)]
     seed: u64,
     /// Output demonstrations file.
     #[arg(long)]
@@ -124,10 +125,10 @@ struct SolveArgs {
 #[derive(Debug, Args)]
 struct GridworldArgs {
     /// Cells per side.
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 128, allow_hyphen_values = true)]
     size: usize,
     /// Cells per macrocell side (one feature per macrocell).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 16, allow_hyphen_values = true)]
     macrocell: usize,
     /// Probability that an action fails and a uniformly random compass move happens.
     #[arg(long, default_value_t = 0.3, allow_hyphen_values = true)]
@@ -136,7 +137,7 @@ struct GridworldArgs {
     #[arg(long, default_value_t = 0.99, allow_hyphen_values = true)]
     discount: f64,
     /// Seed of the true weights.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_hyphen_values = true)]
     seed: u64,
     /// Write the features in the sparse form (the one non-zero of each state) instead
     /// of dense rows; needed when states x features exceeds 2^26.
@@ -480,7 +481,10 @@ fn learn_beyond(
             if args.epsilon <= 0.0 {
                 return Err(input("--epsilon must be positive for mwal"));
             }
-            let config = irl::MwalConfig { epsilon: args.epsilon, iterations: Some(args.max_iterations.max(1)) };
+            if args.max_iterations == 0 {
+                return Err(input("--max-iterations must be at least 1 for mwal (its number of rounds T)"));
+            }
+            let config = irl::MwalConfig { epsilon: args.epsilon, iterations: Some(args.max_iterations) };
             irl::mwal(mdp, features, mu_expert, &planner(args), &config)
         }
         _ => {
@@ -493,11 +497,17 @@ fn learn_beyond(
         }
     }
     .map_err(internal)?;
+    // What `outcome.iterations` counts (not the entries of the history).
+    let unit = match args.method {
+        MethodArg::Lpal => "interior-point iterations",
+        MethodArg::Mwal => "rounds",
+        _ => "gradient steps",
+    };
     Ok(LearnReport {
         method: outcome.method.name(),
         converged: outcome.converged,
         stopped: format!(
-            "{} after {} iterations",
+            "{} after {} {unit}",
             if outcome.converged { "Converged" } else { "Stopped" },
             outcome.iterations
         ),

@@ -180,6 +180,7 @@ fn bad_gridworld_flags_write_nothing_and_keep_what_was_there() {
     check_input_error(&["gridworld", "--slip", "-0.1", "--out", out], &["slip = -0.1 is invalid"]);
     check_input_error(&["gridworld", "--slip", "-1e-2", "--out", out], &["slip = -0.01 is invalid"]);
     check_input_error(&["gridworld", "--size", "abc"], &["invalid value 'abc'"]);
+    check_input_error(&["gridworld", "--size", "-1", "--out", out], &["invalid value '-1' for '--size"]);
     assert_eq!(std::fs::read_to_string(out).unwrap(), "precious");
     let missing_dir = dir.path().join("no/such/dir/grid.json");
     check_input_error(

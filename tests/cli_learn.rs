@@ -254,6 +254,15 @@ fn bad_demonstrations_and_flags() {
         );
     }
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--method", "svm"], &["invalid value 'svm'"]);
+    // A negative count is the flag's invalid value, not an unknown flag '-3'.
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--exact-expert", "--max-iterations", "-3"],
+        &["invalid value '-3'", "--max-iterations"],
+    );
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--exact-expert", "--method", "mwal", "--epsilon", "0.1", "--max-iterations", "0"],
+        &["--max-iterations must be at least 1 for mwal"],
+    );
     let mut no_weights = file.clone();
     no_weights.as_object_mut().unwrap().remove("reward_weights");
     let path = write(dir.path(), "nw.json", &no_weights.to_string());
