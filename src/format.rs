@@ -77,6 +77,7 @@ pub struct MdpJson {
     /// Initial distribution, one entry per state.
     pub initial: Vec<f64>,
     /// `[state, action, next_state, probability]` rows; repeated triples add up.
+    #[serde(deserialize_with = "transition_rows")]
     pub transitions: Vec<[f64; 4]>,
     /// The state features: dense rows or the sparse form.
     pub features: FeaturesJson,
@@ -129,6 +130,43 @@ fn optional_integers<'de, D: serde::Deserializer<'de>>(
     deserializer: D,
 ) -> std::result::Result<Option<Vec<usize>>, D::Error> {
     integers(deserializer).map(Some)
+}
+
+/// One `[state, action, next_state, probability]` row; a row of another length is
+/// named as such (serde's arrays report a fifth entry as "trailing characters").
+struct TransitionRow([f64; 4]);
+
+impl<'de> Deserialize<'de> for TransitionRow {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        use serde::de::{Error, IgnoredAny, SeqAccess};
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = TransitionRow;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a transition row [state, action, next_state, probability]")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<TransitionRow, A::Error> {
+                let mut row = [0.0; 4];
+                for (i, x) in row.iter_mut().enumerate() {
+                    *x = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(i, &self))?;
+                }
+                let mut len = 4;
+                while seq.next_element::<IgnoredAny>()?.is_some() {
+                    len += 1;
+                }
+                if len > 4 {
+                    return Err(A::Error::invalid_length(len, &self));
+                }
+                Ok(TransitionRow(row))
+            }
+        }
+        deserializer.deserialize_seq(Visitor)
+    }
+}
+
+fn transition_rows<'de, D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Vec<[f64; 4]>, D::Error> {
+    // The same layout: the collect reuses the vector.
+    Vec::<TransitionRow>::deserialize(deserializer).map(|rows| rows.into_iter().map(|row| row.0).collect())
 }
 
 /// The `features` field of a JSON MDP file: one row of `k` values per state, or the

@@ -90,6 +90,15 @@ fn bad_indices() {
     file["transitions"][2] = json!([0, 1, 3, 1.0]);
     check_mdp(file, &["transition row 2", "next state 3 is out of range (there are 3)"]);
     let mut file = valid();
+    file["transitions"][1] = json!([0, 0, 1, 0.3, 1]);
+    check_mdp(
+        file,
+        &["transitions[1]: invalid length 5, expected a transition row [state, action, next_state, probability]"],
+    );
+    let mut file = valid();
+    file["transitions"][1] = json!([0, 0, 1]);
+    check_mdp(file, &["transitions[1]: invalid length 3"]);
+    let mut file = valid();
     file["transitions"][2] = json!([0, 2, 2, 1.0]);
     check_mdp(file, &["transition row 2", "action 2 is out of range"]);
     let mut file = valid();
