@@ -359,8 +359,14 @@ pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
         ));
     }
     let features = match &json.features {
+        FeaturesJson::Dense(rows) if rows.first().is_some_and(Vec::is_empty) => {
+            return Err(FormatError::invalid(path, "features[0] is empty, expected at least one feature per state"));
+        }
         FeaturesJson::Dense(rows) => features_from_rows(rows),
         FeaturesJson::Sparse(sparse) => {
+            if sparse.n_features == 0 {
+                return Err(FormatError::invalid(path, "features.n_features is 0, expected at least 1"));
+            }
             check_sparse_indices(path, sparse)?;
             let rows = sparse.rows.iter().map(|row| row.iter().map(|pair| (pair.index as usize, pair.value)));
             Features::sparse_state(json.states, sparse.n_features, rows)

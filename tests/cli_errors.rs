@@ -108,6 +108,10 @@ fn bad_indices() {
     file["transitions"][2] = json!([0.5, 1, 2, 1.0]);
     check_mdp(file, &["transition row 2", "state 0.5 is not a non-negative integer"]);
     check_mdp(with("states", json!(0)), &["at least one state"]);
+    check_mdp(with("features", json!({"n_features": 0, "rows": [[], [], []]})), &["features.n_features is 0"]);
+    check_mdp(with("features", json!([[], [], []])), &["features[0] is empty"]);
+    // Finite weights whose values overflow are bad input (exit 2), not a failure.
+    check_mdp(with("reward_weights", json!([1e308, 1e308])), &["max |R| / (1 - gamma) overflow"]);
     check_mdp(with("actions", json!(-2)), &["actions", "invalid value: integer `-2`, expected a non-negative integer"]);
     check_mdp(with("states", json!(3.5)), &["states", "floating point `3.5`, expected a non-negative integer"]);
     check_mdp(with("states", json!("3")), &["states", "expected a non-negative integer"]);
