@@ -286,7 +286,20 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
         gamma: args.discount,
         ..Default::default()
     };
-    config.validate().map_err(input)?;
+    config.validate().map_err(|e| match e {
+        // Named by the flag, as the other commands name theirs.
+        envs_gridworld::GridworldError::Config { name, value, why } => {
+            let flag = match name {
+                "gamma" => "--discount",
+                "slip" => "--slip",
+                "size" => "--size",
+                "macrocell" => "--macrocell",
+                other => other,
+            };
+            input(format!("{flag} {value} is invalid: {why}"))
+        }
+        e => input(e),
+    })?;
     let dense_values = (config.size * config.size).saturating_mul(config.n_macrocells());
     if !args.sparse_features && dense_values > format::DENSE_FEATURES_MAX {
         return Err(input(format!(

@@ -186,12 +186,12 @@ fn bad_gridworld_flags_write_nothing_and_keep_what_was_there() {
     let out = dir.path().join("grid.json");
     let out = out.to_str().unwrap();
     std::fs::write(out, "precious").unwrap();
-    check_input_error(&["gridworld", "--slip", "1.5", "--out", out], &["slip = 1.5 is invalid"]);
-    check_input_error(&["gridworld", "--size", "0", "--out", out], &["size"]);
-    check_input_error(&["gridworld", "--size", "8", "--macrocell", "8", "--out", out], &["macrocell"]);
-    check_input_error(&["gridworld", "--discount", "1", "--out", out], &["gamma = 1"]);
-    check_input_error(&["gridworld", "--slip", "-0.1", "--out", out], &["slip = -0.1 is invalid"]);
-    check_input_error(&["gridworld", "--slip", "-1e-2", "--out", out], &["slip = -0.01 is invalid"]);
+    check_input_error(&["gridworld", "--slip", "1.5", "--out", out], &["--slip 1.5 is invalid"]);
+    check_input_error(&["gridworld", "--size", "0", "--out", out], &["--size 0 is invalid"]);
+    check_input_error(&["gridworld", "--size", "8", "--macrocell", "8", "--out", out], &["--macrocell 8 is invalid"]);
+    check_input_error(&["gridworld", "--discount", "1", "--out", out], &["--discount 1 is invalid"]);
+    check_input_error(&["gridworld", "--slip", "-0.1", "--out", out], &["--slip -0.1 is invalid"]);
+    check_input_error(&["gridworld", "--slip", "-1e-2", "--out", out], &["--slip -0.01 is invalid"]);
     check_input_error(&["gridworld", "--size", "abc"], &["invalid value 'abc'"]);
     check_input_error(&["gridworld", "--size", "-1", "--out", out], &["invalid value '-1' for '--size"]);
     assert_eq!(std::fs::read_to_string(out).unwrap(), "precious");

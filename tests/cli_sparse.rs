@@ -166,5 +166,5 @@ fn a_huge_dense_gridworld_is_refused_before_it_is_built() {
     assert!(start.elapsed().as_secs() < 5, "the refusal took {:?}", start.elapsed());
     assert!(!std::path::Path::new(out).exists(), "no file is written");
     // Bad flags are still reported before the size.
-    check_input_error(&["gridworld", "--size", "1024", "--slip", "2", "--out", out], &["slip = 2 is invalid"]);
+    check_input_error(&["gridworld", "--size", "1024", "--slip", "2", "--out", out], &["--slip 2 is invalid"]);
 }
