@@ -145,7 +145,7 @@ fn bad_sparse_features_are_named() {
     check_features(json!({"n_features": 2, "rows": [[], [], []], "extra": 1}), &["unknown field `extra`"]);
     check_features(json!({"rows": [[], [], []]}), &["missing field `n_features`"]);
     check_features(json!({"n_features": -1, "rows": [[], [], []]}), &["features.n_features"]);
-    check_features(json!({"n_features": 0, "rows": [[], [], []]}), &["feature vector is empty"]);
+    check_features(json!({"n_features": 0, "rows": [[], [], []]}), &["features.n_features is 0, expected at least 1"]);
     check_features(json!({"n_features": 3, "rows": [[], [], []]}), &["reward_weights has 2 values, expected 3"]);
     check_features(json!(5), &["features", "a list of feature rows or an object"]);
     // The dense form keeps its messages.
