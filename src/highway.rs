@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use apprentice::format::{self, DemosJson, TrajectoryJson};
-use apprentice::output::write_atomically;
+use apprentice::output::{check_writable, write_atomically};
 use clap::{Args, Subcommand};
 use envs_highway::render::{self, Frame, glyph};
 use envs_highway::{Highway, HighwayConfig, HighwayMdp, Lane, StateSpace};
@@ -90,7 +90,7 @@ fn drive(args: &DriveArgs) -> Result<(), Failure> {
         return Err(input(format!("--seconds {} is invalid: expected a duration in (0, {MAX_SECONDS}]", args.seconds)));
     }
     let ticks = ((args.seconds * config.hz).round() as usize).max(1);
-    check_writable(&args.out)?;
+    check_writable(&args.out).map_err(input)?;
     let space = StateSpace::new(&config).map_err(internal)?;
     let mut sim = Highway::new(&config, args.seed).map_err(internal)?;
     let mut record = Record::default();
@@ -147,22 +147,6 @@ impl Record {
         self.features.push(sim.features());
         Ok(())
     }
-}
-
-/// Fails early, before a two-minute drive, if the output cannot be written: its
-/// directory must exist.
-fn check_writable(out: &Path) -> Result<(), Failure> {
-    let dir = match out.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    if !dir.is_dir() {
-        return Err(input(format!("{}: directory {} does not exist", out.display(), dir.display())));
-    }
-    if out.is_dir() {
-        return Err(input(format!("{}: is a directory", out.display())));
-    }
-    Ok(())
 }
 
 /// A script of actions: names separated by whitespace; `#` comments to the line's end.
@@ -358,7 +342,7 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     let trajectories = format::read_demos(&args.demo, n_states, Lane::ALL.len(), k)?;
     check_recorded_features(&args.demo, &world)?;
     if let Some(path) = &args.render {
-        check_writable(path)?;
+        check_writable(path).map_err(input)?;
     }
     let table = Table1Config { iterations: args.iterations, seed: args.seed, ..Table1Config::paper() };
     let quiet = args.json;

@@ -279,6 +279,9 @@ fn solve(args: &SolveArgs) -> Result<(), Failure> {
 }
 
 fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
+    if let Some(out) = &args.out {
+        apprentice::output::check_writable(out).map_err(input)?;
+    }
     let config = envs_gridworld::GridworldConfig {
         size: args.size,
         macrocell: args.macrocell,
@@ -343,6 +346,7 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
     if args.horizon == Some(0) {
         return Err(input("--horizon must be at least 1"));
     }
+    apprentice::output::check_writable(&args.out).map_err(input)?;
     let file = format::read_mdp(&args.mdp)?;
     let horizon = args.horizon.unwrap_or_else(|| default_horizon(file.mdp.gamma()));
     match args.trajectories.checked_mul(horizon) {

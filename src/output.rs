@@ -73,6 +73,22 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
     result
 }
 
+/// Fails early, before the work (a two-minute drive, a plan), if `out` cannot be
+/// written: its directory must exist and it must not be a directory.
+pub fn check_writable(out: &Path) -> Result<(), String> {
+    let dir = match out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(format!("{}: directory {} does not exist", out.display(), dir.display()));
+    }
+    if out.is_dir() || ends_with_separator(out) {
+        return Err(format!("{}: is a directory, expected a file name", out.display()));
+    }
+    Ok(())
+}
+
 /// `path` with its symbolic links followed to the file they point to, which does not
 /// exist yet; `path` itself if it is not a link.
 fn resolve_links(path: &Path) -> io::Result<PathBuf> {

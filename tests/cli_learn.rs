@@ -270,6 +270,11 @@ fn bad_demonstrations_and_flags() {
     let output = common::run(&["learn", "--mdp", &path, "--exact-expert"]);
     assert!(!String::from_utf8_lossy(&output.stderr).contains("--weights"), "learn has no --weights flag");
     check_input_error(&["sample", "--mdp", &mdp, "--trajectories", "0", "--out", "x.json"], &["--trajectories"]);
+    // An output that cannot be written is found before the plan is made.
+    check_input_error(
+        &["sample", "--mdp", &mdp, "--trajectories", "1", "--out", "/nonexistent/x.json"],
+        &["directory /nonexistent does not exist"],
+    );
     // Sizes that do not fit: an error before any work, not a panic or an abort.
     let huge = usize::MAX.to_string();
     for (m, h) in [("1", huge.as_str()), (huge.as_str(), "1"), ("1000000000", "1"), ("10001", "10000")] {
