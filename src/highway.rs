@@ -392,6 +392,9 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
         row.values().iter().for_each(|v| text.push_str(&format!("{v:>14.4}")));
         text.push('\n');
     }
+    if learned.weights.iter().all(|&w| w == 0.0) {
+        text.push_str("(weights 0: the heaviest policy picked is pi^(0), the random start, planned for no reward)\n");
+    }
     text.push_str(&format!(
         "picked {} ({} planner calls, {:.1} s); feature expectations scaled by 1 - gamma, learned by {} Monte Carlo drives\n",
         learned.pick.describe(),

@@ -152,7 +152,9 @@ impl Pick {
         match self {
             Pick::Policy(i) => format!("pi^({i})"),
             Pick::Mixture(parts) => {
-                let parts: Vec<String> = parts.iter().map(|(i, l)| format!("pi^({i}) {l:.2}")).collect();
+                // Two decimals, or two digits of a weight below 0.005 (which would show as 0.00).
+                let weight = |l: f64| if l < 0.005 { format!("{l:.1e}") } else { format!("{l:.2}") };
+                let parts: Vec<String> = parts.iter().map(|(i, l)| format!("pi^({i}) {}", weight(*l))).collect();
                 format!("mixture of {}", parts.join(", "))
             }
         }
@@ -549,5 +551,12 @@ mod tests {
             }
             other => panic!("expected the mixture, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn small_mixture_weights_are_shown_not_rounded_to_zero() {
+        assert_eq!(Pick::Policy(3).describe(), "pi^(3)");
+        let pick = Pick::Mixture(vec![(0, 0.997), (6, 0.003)]);
+        assert_eq!(pick.describe(), "mixture of pi^(0) 1.00, pi^(6) 3.0e-3");
     }
 }
