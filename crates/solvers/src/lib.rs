@@ -68,7 +68,9 @@
 //! sweeps were 3x slower than a cold start on the gridworld). `iterations` counts sweeps
 //! and checks; reaching `max_iterations` is [`SolverError::NotConverged`] with the
 //! left-hand side of the rule at the last check (the last sweep allowed is always a
-//! check). A zero reward returns at once (`V* = 0`, every policy optimal).
+//! check). A zero reward returns at once (`V* = 0`, every policy optimal). A warm start
+//! is first clamped to `|V| <= max|R| / (1 - gamma)`, the box that holds `V*` (so no
+//! entry moves away from it): far outside it, `T V - V` would round to zero.
 //! Tolerances below about `1e-13` may be out of reach of floating point: use
 //! [`PolicyIteration`] for exact values.
 //!

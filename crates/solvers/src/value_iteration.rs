@@ -59,7 +59,12 @@ impl ValueIteration {
         // weights of the two bounds: `gamma / (1 - gamma)` for the policy and
         // `1 / (2 (1 - gamma))` for the shifted values.
         let weight = gamma.max(0.5) / (1.0 - gamma);
-        let mut values = warm.map_or_else(|| vec![0.0; n], <[f64]>::to_vec);
+        // `|V*| <= max|R| / (1 - gamma)`, so a warm start clamped to that box is no
+        // farther from `V*` in any state. It also keeps `T V - V` free of cancellation: from
+        // `[3e16, 3e16]` (far outside) the residual rounded to zero and a wrong policy
+        // passed the rule.
+        let bound = scale / (1.0 - gamma);
+        let mut values = warm.map_or_else(|| vec![0.0; n], |w| w.iter().map(|v| v.clamp(-bound, bound)).collect());
         let mut next = vec![0.0; n];
         let mut actions = vec![0; n];
         let mut split = SplitSweeps::new(mdp);
@@ -545,10 +550,11 @@ mod tests {
         let v_star = [8.1, 9.0, 10.0];
         let tolerance = 1e-6;
         let target = tolerance * 1.0 / (1.0 - 0.9);
-        // V = V* + (0, 0, d): (T V - V) = (0, 0.9 d, -0.1 d) (state 2 stays), span d; the
-        // rule is max(gamma, 1/2) span / (1 - gamma) = 9 d <= target.
+        // V = V* - (0, 0, d): (T V - V) = (0, -0.9 d, 0.1 d) (state 2 stays), span d; the
+        // rule is max(gamma, 1/2) span / (1 - gamma) = 9 d <= target. (Below V*(2) = 10,
+        // which is the bound max|R| / (1 - gamma) that a warm start is clamped to.)
         let d = 2.0 * target / 9.0;
-        let warm = [v_star[0], v_star[1], v_star[2] + d];
+        let warm = [v_star[0], v_star[1], v_star[2] - d];
         let plan = ValueIteration { tolerance, ..ValueIteration::default() }.plan(&mdp, &reward, Some(&warm)).unwrap();
         assert!(plan.iterations > 1);
         assert!(plan.suboptimality <= target);
@@ -622,6 +628,24 @@ mod tests {
             }
             split.merge(&mut values);
             assert!(values.iter().zip(&plain).all(|(x, y)| x.to_bits() == y.to_bits()), "jump {jump}");
+        }
+    }
+
+    /// A warm start far outside `|V| <= max|R| / (1 - gamma)` is clamped to that box:
+    /// from `[3e16, 3e16]` the residual `T V - V` used to round to zero, and the plan
+    /// certified the wrong policy `[0, 0]` with values `[-8, -8]`.
+    #[test]
+    fn huge_warm_starts_are_clamped_not_certified() {
+        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+        // Action 0 stays, action 1 moves to the other state; state 0 pays 1.
+        let mdp = TabularMdp::new(2, 2, 0.9, vec![0.5, 0.5], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
+        let reward = Reward::State(vec![1.0, 0.0]);
+        for warm in [[3e16, 3e16], [1e17, 1e17], [1e308, -1e308], [-1e300, 5.0]] {
+            let plan = ValueIteration::default().plan(&mdp, &reward, Some(&warm)).unwrap();
+            assert_eq!(plan.policy.as_deterministic(), Some(&[0, 1][..]), "warm {warm:?}");
+            for (v, exact) in plan.values.iter().zip([10.0, 9.0]) {
+                assert!((v - exact).abs() <= 1e-6 * 10.0, "warm {warm:?}: {v} against {exact}");
+            }
         }
     }
 
