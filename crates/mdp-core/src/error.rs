@@ -193,6 +193,16 @@ pub enum MdpError {
         /// Size expected.
         expected: usize,
     },
+    /// A vector that must be finite holds NaN or an infinity.
+    #[error("{what} entry {index} is {value}, expected a finite number")]
+    NonFinite {
+        /// What holds it.
+        what: &'static str,
+        /// Its position.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
     /// A trajectory set, trajectory or mixture is empty.
     #[error("{0} is empty")]
     NoData(&'static str),

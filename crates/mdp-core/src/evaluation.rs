@@ -6,7 +6,7 @@ use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
-use crate::features::dot;
+use crate::features::{check_finite, dot};
 use crate::multilevel::{Hierarchy, Numeric, OVER_CORRECTIONS, SPLIT_MIN, Side, smoothed_for};
 use crate::{Features, MdpError, Mixture, Policy, Result, Reward, TabularMdp};
 
@@ -199,13 +199,7 @@ pub fn feature_expectations(mdp: &TabularMdp, features: &Features, policy: &Poli
 
 /// Exact values `V^pi` for `reward`.
 pub fn policy_values(mdp: &TabularMdp, reward: &Reward, policy: &Policy) -> Result<Vec<f64>> {
-    if reward.n_states() != mdp.n_states() {
-        return Err(MdpError::Mismatch {
-            what: "reward states against mdp states",
-            got: reward.n_states(),
-            expected: mdp.n_states(),
-        });
-    }
+    reward.check(mdp)?;
     Ok(Evaluator::new(mdp)?.factorize(policy)?.values_for(&policy_reward(reward, policy)))
 }
 
@@ -358,6 +352,7 @@ impl<'m> IterativeEvaluator<'m> {
         let start = match warm {
             Some(w) => {
                 check_length("warm start visitation", w.len(), mdp.n_states())?;
+                check_finite("warm start visitation", w)?;
                 w.to_vec()
             }
             None => mdp.initial().iter().map(|x| x / (1.0 - mdp.gamma())).collect(),
@@ -371,9 +366,11 @@ impl<'m> IterativeEvaluator<'m> {
     pub fn values_for(&mut self, reward_pi: &[f64], tolerance: f64, warm: Option<&[f64]>) -> Result<Certified> {
         let n = self.mdp.n_states();
         check_length("per-state rewards", reward_pi.len(), n)?;
+        check_finite("per-state rewards", reward_pi)?;
         let start = match warm {
             Some(w) => {
                 check_length("warm start values", w.len(), n)?;
+                check_finite("warm start values", w)?;
                 w.to_vec()
             }
             None => vec![0.0; n],
@@ -390,6 +387,7 @@ impl<'m> IterativeEvaluator<'m> {
     pub fn values_capped(&mut self, reward_pi: &[f64], tolerance: f64, max_iterations: usize) -> Result<Certified> {
         let n = self.mdp.n_states();
         check_length("per-state rewards", reward_pi.len(), n)?;
+        check_finite("per-state rewards", reward_pi)?;
         self.solve(Side::Values, reward_pi, vec![0.0; n], tolerance, Some(max_iterations))
     }
 
@@ -573,6 +571,39 @@ mod tests {
             }
         }
         TabularMdp::new(n, 4, gamma, vec![1.0 / n as f64; n], transitions).unwrap()
+    }
+
+    /// Rewards and right-hand sides are checked like the planners' inputs: a wrong
+    /// layout or a NaN is an error, never values computed from it (a review found
+    /// `policy_values` reading a 3-action reward on a 2-action MDP, and `values_for`
+    /// certifying `[NaN, NaN]` with a residual of 0).
+    #[test]
+    fn bad_rewards_and_right_hand_sides_are_errors() {
+        let mdp = grid(2, 0.2, 0.9);
+        let policy = Policy::uniform(4, 4).unwrap();
+        let bad = [
+            Reward::StateAction { n_actions: 3, values: vec![1.0; 12] },
+            Reward::StateAction { n_actions: 0, values: vec![] },
+            Reward::StateAction { n_actions: 4, values: vec![1.0; 15] },
+            Reward::State(vec![1.0; 3]),
+            Reward::State(vec![f64::NAN, 0.0, 0.0, 0.0]),
+        ];
+        for reward in &bad {
+            assert!(policy_values(&mdp, reward, &policy).is_err(), "{reward:?}");
+        }
+        let err = policy_values(&mdp, &bad[4], &policy).unwrap_err();
+        assert_eq!(err.to_string(), "reward entry 0 is NaN, expected a finite number");
+        assert!(policy_values(&mdp, &Reward::State(vec![1.0; 4]), &policy).is_ok());
+
+        let mut evaluator = IterativeEvaluator::new(&mdp);
+        evaluator.set_policy(&policy).unwrap();
+        let nan = [f64::NAN, 1.0, 0.0, 0.0];
+        assert!(matches!(evaluator.values_for(&nan, 1e-8, None), Err(MdpError::NonFinite { index: 0, .. })));
+        assert!(evaluator.values_capped(&nan, 1e-2, 5).is_err());
+        assert!(evaluator.values_for(&[1.0; 4], 1e-8, Some(&[0.0, f64::INFINITY, 0.0, 0.0])).is_err());
+        assert!(evaluator.visitation(1e-8, Some(&[f64::NAN; 4])).is_err());
+        let ok = evaluator.values_for(&[1.0; 4], 1e-8, None).unwrap();
+        assert!(ok.solution.iter().all(|v| (v - 10.0).abs() < 1e-6), "{:?}", ok.solution);
     }
 
     fn random_policy(mdp: &TabularMdp, seed: u64, stochastic: bool) -> Policy {

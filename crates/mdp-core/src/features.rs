@@ -428,6 +428,42 @@ impl Reward {
         }
     }
 
+    /// Checks that the reward fits `mdp` (one value per state, or one per state and
+    /// action of the MDP, row-major) and is finite.
+    pub fn check(&self, mdp: &crate::TabularMdp) -> Result<()> {
+        let n = mdp.n_states();
+        let values = match self {
+            Reward::State(values) => {
+                if values.len() != n {
+                    return Err(MdpError::Mismatch {
+                        what: "reward states against mdp states",
+                        got: values.len(),
+                        expected: n,
+                    });
+                }
+                values
+            }
+            Reward::StateAction { n_actions, values } => {
+                if *n_actions != mdp.n_actions() {
+                    return Err(MdpError::Mismatch {
+                        what: "reward actions against mdp actions",
+                        got: *n_actions,
+                        expected: mdp.n_actions(),
+                    });
+                }
+                if values.len() != n * n_actions {
+                    return Err(MdpError::Mismatch {
+                        what: "state-action reward values against states x actions",
+                        got: values.len(),
+                        expected: n * n_actions,
+                    });
+                }
+                values
+            }
+        };
+        check_finite("reward", values)
+    }
+
     /// `max |R|`, the scale that relative tolerances refer to.
     pub fn max_abs(&self) -> f64 {
         let values = match self {
@@ -435,6 +471,14 @@ impl Reward {
             Reward::StateAction { values, .. } => values,
         };
         values.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+}
+
+/// An error naming the first entry of `values` that is NaN or infinite.
+pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(MdpError::NonFinite { what, index, value: values[index] }),
+        None => Ok(()),
     }
 }
 

@@ -184,41 +184,10 @@ pub(crate) const WARM_START: Values = Values { name: "warm start", length: "warm
 /// the reward scale `max |R|`.
 pub(crate) fn check_inputs(mdp: &TabularMdp, reward: &Reward, values: Option<&[f64]>, what: Values) -> Result<f64> {
     let n = mdp.n_states();
-    let raw = match reward {
-        Reward::State(values) => {
-            if values.len() != n {
-                return Err(MdpError::Mismatch {
-                    what: "reward states against mdp states",
-                    got: values.len(),
-                    expected: n,
-                }
-                .into());
-            }
-            values
-        }
-        Reward::StateAction { n_actions, values } => {
-            if *n_actions != mdp.n_actions() {
-                return Err(MdpError::Mismatch {
-                    what: "reward actions against mdp actions",
-                    got: *n_actions,
-                    expected: mdp.n_actions(),
-                }
-                .into());
-            }
-            if values.len() != n * n_actions {
-                return Err(MdpError::Mismatch {
-                    what: "state-action reward values against states x actions",
-                    got: values.len(),
-                    expected: n * n_actions,
-                }
-                .into());
-            }
-            values
-        }
-    };
-    if let Some(index) = raw.iter().position(|r| !r.is_finite()) {
-        return Err(SolverError::NonFinite { what: "reward", index, value: raw[index] });
-    }
+    reward.check(mdp).map_err(|e| match e {
+        MdpError::NonFinite { what, index, value } => SolverError::NonFinite { what, index, value },
+        e => e.into(),
+    })?;
     if let Some(values) = values {
         if values.len() != n {
             return Err(MdpError::Mismatch { what: what.length, got: values.len(), expected: n }.into());
