@@ -82,7 +82,9 @@ pub const MWAL_MAX_ITERATIONS: usize = 1_000_000;
 pub fn mwal_iterations(n_features: usize, gamma: f64, epsilon: f64) -> usize {
     let scaled = (1.0 - gamma) * epsilon;
     let t = (9.0 * (n_features as f64).ln() / (2.0 * scaled * scaled)).ceil();
-    if t.is_finite() && t >= 1.0 { t.min(usize::MAX as f64) as usize } else { 1 }
+    // An epsilon so small that `t` overflows to infinity saturates at `usize::MAX` (the
+    // cast saturates), rather than falling back to one iteration.
+    if t >= 1.0 { t as usize } else { 1 }
 }
 
 /// `4 Delta_T = 4 (sqrt(2 ln k / T) + ln k / T)`: how far below the game value the
@@ -179,6 +181,11 @@ mod tests {
         // 9 ln 64 / (2 (0.01 * 0.1)^2) = 1.87e7.
         assert_eq!(mwal_iterations(64, 0.99, 0.1), (9.0 * 64f64.ln() / 2e-6).ceil() as usize);
         assert_eq!(mwal_iterations(1, 0.9, 0.1), 1);
+        // The square of a tiny epsilon underflows: the count saturates, not 1 (which ran
+        // one iteration where 1e-2 is refused as too many).
+        assert_eq!(mwal_iterations(2, 0.9, 1e-200), usize::MAX);
+        assert_eq!(mwal_iterations(2, 0.9, 1e-150), usize::MAX);
+        assert_eq!(mwal_iterations(2, 0.9, 1e6), 1);
         // k = 4, T = 200: 4 (sqrt(2 ln 4 / 200) + ln 4 / 200).
         let expected = 4.0 * ((2.0 * 4f64.ln() / 200.0).sqrt() + 4f64.ln() / 200.0);
         assert!((mwal_regret_bound(4, 200) - expected).abs() < 1e-15);

@@ -134,6 +134,9 @@ impl Features {
         if n_features == 0 {
             return Err(MdpError::NoData("feature vector"));
         }
+        if kind.rows_per_state() == 0 {
+            return Err(MdpError::NoData("action set of the state-action features"));
+        }
         Ok(n_states.saturating_mul(kind.rows_per_state()))
     }
 
@@ -618,5 +621,11 @@ mod tests {
         assert!(matches!(f.reward(&[1.0]), Err(MdpError::Length { .. })));
         assert!(matches!(f.reward(&[0.0, f64::NAN, 1.0]), Err(MdpError::Weight { index: 1, .. })));
         assert_eq!(f.reward(&[1.0, 1.0, -1.0]).unwrap(), Reward::State(vec![-1.0, 0.0]));
+        // No actions: refused, dense or sparse (it was accepted, then `to_dense` panicked).
+        assert!(matches!(Features::state_action(2, 0, 3, vec![]), Err(MdpError::NoData(_))));
+        assert!(matches!(
+            Features::sparse_state_action(2, 0, 3, Vec::<Vec<(usize, f64)>>::new()),
+            Err(MdpError::NoData(_))
+        ));
     }
 }
