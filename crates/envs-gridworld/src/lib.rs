@@ -120,6 +120,13 @@ impl GridworldConfig {
         if !(self.nonzero_probability > 0.0 && self.nonzero_probability <= 1.0) {
             return bad("nonzero_probability", self.nonzero_probability, "expected a probability in (0, 1]");
         }
+        if acceptance(self.n_macrocells(), self.nonzero_probability) < MIN_ACCEPTANCE {
+            return bad(
+                "nonzero_probability",
+                self.nonzero_probability,
+                "too small: fewer than one draw in a million would have two non-zero weights",
+            );
+        }
         Ok(())
     }
 
@@ -148,15 +155,14 @@ impl Gridworld {
     pub fn new(config: &GridworldConfig, seed: u64) -> Result<Self, GridworldError> {
         config.validate()?;
         let mut rng = StdRng::seed_from_u64(seed);
-        let true_weights = sample_true_weights(config.n_macrocells(), config.nonzero_probability, &mut rng);
+        let true_weights = sample_true_weights(config.n_macrocells(), config.nonzero_probability, &mut rng)?;
         Self::with_weights(config, true_weights)
     }
 
-    /// Builds the instance of `config` with given true weights (one per macrocell).
+    /// Builds the instance of `config` with given true weights (one finite weight per
+    /// macrocell, taken as given: not normalised, of any sign).
     pub fn with_weights(config: &GridworldConfig, true_weights: Vec<f64>) -> Result<Self, GridworldError> {
         config.validate()?;
-        let mdp = build_mdp(config)?;
-        let features = build_features(config)?;
         if true_weights.len() != config.n_macrocells() {
             return Err(MdpError::Length {
                 what: "true weights",
@@ -165,6 +171,11 @@ impl Gridworld {
             }
             .into());
         }
+        if let Some(index) = true_weights.iter().position(|w| !w.is_finite()) {
+            return Err(MdpError::Weight { index, value: true_weights[index] }.into());
+        }
+        let mdp = build_mdp(config)?;
+        let features = build_features(config)?;
         Ok(Self { config: config.clone(), mdp, features, true_weights })
     }
 
@@ -183,7 +194,8 @@ impl Gridworld {
         &self.features
     }
 
-    /// The true weights `w*` (footnote 7), `||w*||_1 = 1`.
+    /// The true weights `w*`: drawn as in footnote 7 by [`Gridworld::new`] (non-negative,
+    /// `||w*||_1 = 1`), or as given to [`Gridworld::with_weights`].
     pub fn true_weights(&self) -> &[f64] {
         &self.true_weights
     }
@@ -199,9 +211,31 @@ impl Gridworld {
     }
 }
 
-/// Draws true weights as in footnote 7 (see the crate documentation).
-pub fn sample_true_weights<R: rand::Rng + ?Sized>(n: usize, nonzero_probability: f64, rng: &mut R) -> Vec<f64> {
-    assert!(n >= 2, "footnote 7 needs at least two macrocells");
+/// Draws true weights as in footnote 7 (see the crate documentation): each of the `n`
+/// weights is non-zero with probability `nonzero_probability`, and a draw with fewer
+/// than two non-zero weights is drawn again.
+///
+/// An error if `n < 2`, if `nonzero_probability` is not in `(0, 1]`, or if fewer than
+/// one draw in a million would be kept (the redraws would not end in practice).
+pub fn sample_true_weights<R: rand::Rng + ?Sized>(
+    n: usize,
+    nonzero_probability: f64,
+    rng: &mut R,
+) -> Result<Vec<f64>, GridworldError> {
+    let bad = |value, why| Err(GridworldError::Config { name: "nonzero_probability", value, why });
+    if n < 2 {
+        return Err(GridworldError::Config {
+            name: "macrocells",
+            value: n as f64,
+            why: "footnote 7 needs at least two macrocells",
+        });
+    }
+    if !(nonzero_probability > 0.0 && nonzero_probability <= 1.0) {
+        return bad(nonzero_probability, "expected a probability in (0, 1]");
+    }
+    if acceptance(n, nonzero_probability) < MIN_ACCEPTANCE {
+        return bad(nonzero_probability, "too small: fewer than one draw in a million would have two non-zero weights");
+    }
     loop {
         let mut w: Vec<f64> =
             (0..n).map(|_| if rng.random_bool(nonzero_probability) { rng.random::<f64>() } else { 0.0 }).collect();
@@ -210,8 +244,22 @@ pub fn sample_true_weights<R: rand::Rng + ?Sized>(n: usize, nonzero_probability:
         }
         let l1: f64 = w.iter().sum();
         w.iter_mut().for_each(|x| *x /= l1);
-        return w;
+        return Ok(w);
     }
+}
+
+/// Smallest probability that a draw of [`sample_true_weights`] is kept.
+const MIN_ACCEPTANCE: f64 = 1e-6;
+
+/// The probability that at least two of `n` weights are non-zero, each with
+/// probability `p` (a draw's probability of being kept, up to the measure-zero event
+/// of a non-zero weight drawn as exactly 0).
+fn acceptance(n: usize, p: f64) -> f64 {
+    let q = 1.0 - p;
+    let (none, one) = (q.powf(n as f64), n as f64 * p * q.powf(n as f64 - 1.0));
+    // For tiny p, 1 - none - one cancels; the leading term C(n, 2) p^2 is then exact enough.
+    let pairs = n as f64 * (n as f64 - 1.0) / 2.0 * p * p;
+    if pairs < 1e-3 { pairs } else { 1.0 - none - one }
 }
 
 fn macrocell_of(config: &GridworldConfig, state: usize) -> usize {
@@ -319,7 +367,7 @@ mod tests {
         // is above 0.1; the mean non-zero raw weight is 1/2 before normalisation, so
         // check the observable invariants and determinism.
         let mut rng = StdRng::seed_from_u64(3);
-        let draws: Vec<Vec<f64>> = (0..2000).map(|_| sample_true_weights(64, 0.1, &mut rng)).collect();
+        let draws: Vec<Vec<f64>> = (0..2000).map(|_| sample_true_weights(64, 0.1, &mut rng).unwrap()).collect();
         assert!(draws.iter().all(|w| w.iter().filter(|&&x| x > 0.0).count() >= 2));
         assert!(draws.iter().all(|w| (w.iter().sum::<f64>() - 1.0).abs() < 1e-12));
         let nonzero: usize = draws.iter().map(|w| w.iter().filter(|&&x| x > 0.0).count()).sum();
@@ -337,5 +385,28 @@ mod tests {
         assert_eq!(err.to_string(), "slip = 1.5 is invalid: expected a probability in [0, 1]");
         assert!(Gridworld::new(&GridworldConfig { size: 4, macrocell: 4, ..GridworldConfig::default() }, 0).is_err());
         assert!(Gridworld::new(&GridworldConfig { gamma: 1.0, ..GridworldConfig::default() }, 0).is_err());
+    }
+
+    /// Found by a review: a tiny `nonzero_probability` passed `validate` and made
+    /// `Gridworld::new` redraw forever; `sample_true_weights` hung at 0, panicked at NaN
+    /// and at one macrocell; `with_weights` took NaN weights.
+    #[test]
+    fn weights_that_cannot_be_drawn_or_used_are_errors() {
+        let tiny = GridworldConfig { size: 8, macrocell: 4, nonzero_probability: 1e-12, ..GridworldConfig::default() };
+        assert!(matches!(tiny.validate(), Err(GridworldError::Config { name: "nonzero_probability", .. })));
+        assert!(Gridworld::new(&tiny, 0).is_err());
+        let mut rng = StdRng::seed_from_u64(0);
+        for (n, p) in [(4, 0.0), (4, f64::NAN), (4, -0.5), (4, 1.5), (1, 0.5), (0, 0.5), (64, 1e-9)] {
+            assert!(sample_true_weights(n, p, &mut rng).is_err(), "n {n}, p {p}");
+        }
+        // The smallest probabilities still accepted are drawn (4 macrocells: about
+        // 6 p^2 of the draws are kept).
+        let w = sample_true_weights(4, 1e-3, &mut rng).unwrap();
+        assert!(w.iter().filter(|&&x| x > 0.0).count() >= 2 && (w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        let config = GridworldConfig { size: 8, macrocell: 4, ..GridworldConfig::default() };
+        assert!(Gridworld::with_weights(&config, vec![f64::NAN; 4]).is_err());
+        assert!(Gridworld::with_weights(&config, vec![1.0; 3]).is_err());
+        let given = Gridworld::with_weights(&config, vec![5.0, -3.0, 0.0, 0.0]).unwrap();
+        assert_eq!(given.true_weights(), [5.0, -3.0, 0.0, 0.0]);
     }
 }
