@@ -108,7 +108,13 @@ impl PolicySystem<'_, '_> {
 
     /// Values `V^pi = (I - gamma P_pi)^{-1} r_pi` for per-state expected rewards
     /// `r_pi(s) = sum_a pi(a|s) R(s, a)`.
+    ///
+    /// # Panics
+    /// If `reward_pi` does not have one entry per state (a caller's bug: the
+    /// checked form is [`policy_values`]).
     pub fn values_for(&self, reward_pi: &[f64]) -> Vec<f64> {
+        let n = self.evaluator.mdp.n_states();
+        assert_eq!(reward_pi.len(), n, "values_for: {} rewards for {n} states", reward_pi.len());
         self.solve(reward_pi, true)
     }
 
@@ -158,7 +164,25 @@ fn check_features(mdp: &TabularMdp, features: &Features) -> Result<()> {
 }
 
 /// `r_pi(s) = sum_a pi(a|s) R(s, a)`.
+///
+/// # Panics
+/// If `reward` has fewer states than `policy` (or, for a state-action reward, fewer
+/// actions); [`Reward::check`] says whether a reward fits an MDP.
 pub fn policy_reward(reward: &Reward, policy: &Policy) -> Vec<f64> {
+    assert!(
+        reward.n_states() >= policy.n_states(),
+        "policy_reward: a reward of {} states for a policy of {}",
+        reward.n_states(),
+        policy.n_states()
+    );
+    if let Reward::StateAction { n_actions, .. } = reward {
+        assert_eq!(
+            *n_actions,
+            policy.n_actions(),
+            "policy_reward: a reward of {n_actions} actions for a policy of {}",
+            policy.n_actions()
+        );
+    }
     (0..policy.n_states())
         .map(|s| {
             let mut r = 0.0;
@@ -171,7 +195,17 @@ pub fn policy_reward(reward: &Reward, policy: &Policy) -> Vec<f64> {
 /// `mu = sum_s d(s) sum_a pi(a|s) phi(s, a)` for a visitation `d`: `O(k)` work per
 /// `(state, action)` the policy uses with dense features, `O(nnz)` of its row with
 /// sparse ones.
+///
+/// # Panics
+/// If `features`, `policy` and `visitation` do not have the same number of states.
 pub fn features_from_visitation(features: &Features, policy: &Policy, visitation: &[f64]) -> Vec<f64> {
+    assert!(
+        features.n_states() == policy.n_states() && visitation.len() == policy.n_states(),
+        "features_from_visitation: features of {} states, a policy of {}, a visitation of {}",
+        features.n_states(),
+        policy.n_states(),
+        visitation.len()
+    );
     let mut mu = vec![0.0; features.n_features()];
     for (s, &ds) in visitation.iter().enumerate() {
         if ds == 0.0 {

@@ -71,6 +71,9 @@ pub fn epsilon_horizon(gamma: f64, epsilon: f64) -> Result<usize> {
 
 /// Samples one trajectory of `horizon` steps: `s_0 ~ D`, `a_t ~ pi(. | s_t)`,
 /// `s_{t+1} ~ P(. | s_t, a_t)`.
+///
+/// # Panics
+/// If `policy` and `mdp` disagree on the number of states or of actions.
 pub fn sample_trajectory<R: Rng + ?Sized>(
     mdp: &TabularMdp,
     policy: &Policy,
@@ -78,6 +81,7 @@ pub fn sample_trajectory<R: Rng + ?Sized>(
     rng: &mut R,
 ) -> Trajectory {
     assert_eq!(policy.n_states(), mdp.n_states(), "policy and mdp disagree on the number of states");
+    assert_eq!(policy.n_actions(), mdp.n_actions(), "policy and mdp disagree on the number of actions");
     let mut states = Vec::with_capacity(horizon);
     let mut actions = Vec::with_capacity(horizon);
     let mut s = mdp.sample_initial(rng);
