@@ -238,7 +238,11 @@ pub fn policy_values(mdp: &TabularMdp, reward: &Reward, policy: &Policy) -> Resu
 }
 
 /// The objective `E_{s0 ~ D}[V(s0)] = sum_s D(s) V(s)` (Eq. 1).
+///
+/// # Panics
+/// If `values` does not have one entry per state.
 pub fn objective(mdp: &TabularMdp, values: &[f64]) -> f64 {
+    assert_eq!(values.len(), mdp.n_states(), "objective: {} values for {} states", values.len(), mdp.n_states());
     dot(mdp.initial(), values)
 }
 

@@ -54,7 +54,14 @@ impl Policy {
 
     /// The uniformly random policy.
     pub fn uniform(n_states: usize, n_actions: usize) -> Result<Self> {
-        Self::stochastic(vec![1.0 / n_actions as f64; n_states * n_actions], n_actions)
+        let Some(len) = n_states.checked_mul(n_actions) else {
+            return Err(MdpError::Parameter {
+                name: "states x actions",
+                value: n_states as f64 * n_actions as f64,
+                why: "overflows the address space",
+            });
+        };
+        Self::stochastic(vec![1.0 / n_actions as f64; len], n_actions)
     }
 
     /// Number of states.
@@ -78,11 +85,18 @@ impl Policy {
         }
     }
 
-    /// `pi(action | state)`.
+    /// `pi(action | state)`: 0 for an action the policy does not have.
+    ///
+    /// # Panics
+    /// If `state` is not one of the policy's states.
     #[inline]
     pub fn probability(&self, state: usize, action: usize) -> f64 {
         match &self.repr {
             Repr::Deterministic(a) => f64::from(u8::from(a[state] == action)),
+            Repr::Stochastic(_) if action >= self.n_actions => {
+                assert!(state < self.n_states(), "state {state} of a policy of {} states", self.n_states());
+                0.0
+            }
             Repr::Stochastic(p) => p[state * self.n_actions + action],
         }
     }
@@ -187,6 +201,15 @@ mod tests {
         assert!(matches!(Policy::deterministic(vec![0, 2], 2), Err(MdpError::ActionIndex { action: 2, .. })));
         assert!(matches!(Policy::stochastic(vec![0.5, 0.6], 2), Err(MdpError::DistributionSum { .. })));
         assert!(matches!(Policy::stochastic(vec![0.5, 0.5, 1.0], 2), Err(MdpError::Length { .. })));
+        // Sizes that overflow are an error that says so, not a wrapped product.
+        assert!(matches!(Policy::uniform(usize::MAX / 2 + 1, 2), Err(MdpError::Parameter { .. })));
+        // An action the policy does not have has probability 0, stochastic or not (the
+        // stochastic form read the next state's row).
+        let stochastic = Policy::stochastic(vec![0.25, 0.75, 1.0, 0.0], 2).unwrap();
+        let deterministic = Policy::deterministic(vec![1, 0], 2).unwrap();
+        assert_eq!(stochastic.probability(0, 2), 0.0);
+        assert_eq!(deterministic.probability(0, 2), 0.0);
+        assert_eq!(stochastic.probability(0, 1), 0.75);
         let p = Policy::uniform(3, 4).unwrap();
         assert_eq!(p.n_states(), 3);
         assert!((p.probability(2, 3) - 0.25).abs() < 1e-15);

@@ -3,8 +3,10 @@
 //!
 //! - [`ValueIteration`]: Gauss-Seidel sweeps, stopped by a certificate. The fast one,
 //!   for the inner loop.
-//! - [`PolicyIteration`]: exact evaluation by sparse LU plus greedy improvement. The exact
-//!   one, for when values must match an LP to many digits.
+//! - [`PolicyIteration`]: exact evaluation (a sparse LU, or from
+//!   [`ACCELERATION_MIN_STATES`] states a multigrid solve certified to `1e-13` relative)
+//!   plus greedy improvement. The exact one, for when values must match an LP to many
+//!   digits.
 //! - Helpers: [`bellman_backup`] (one Jacobi backup with its residual and the bounds it
 //!   certifies), [`greedy_policy`], [`q_values`].
 //!
