@@ -207,9 +207,9 @@ mod tests {
         // stochastic form read the next state's row).
         let stochastic = Policy::stochastic(vec![0.25, 0.75, 1.0, 0.0], 2).unwrap();
         let deterministic = Policy::deterministic(vec![1, 0], 2).unwrap();
-        assert_eq!(stochastic.probability(0, 2), 0.0);
-        assert_eq!(deterministic.probability(0, 2), 0.0);
-        assert_eq!(stochastic.probability(0, 1), 0.75);
+        assert_eq!(stochastic.probability(0, 2).to_bits(), 0.0f64.to_bits());
+        assert_eq!(deterministic.probability(0, 2).to_bits(), 0.0f64.to_bits());
+        assert_eq!(stochastic.probability(0, 1).to_bits(), 0.75f64.to_bits());
         let p = Policy::uniform(3, 4).unwrap();
         assert_eq!(p.n_states(), 3);
         assert!((p.probability(2, 3) - 0.25).abs() < 1e-15);
