@@ -201,6 +201,9 @@ impl Outcome {
 pub fn best_policy(outcome: &Outcome, w: &[f64]) -> Result<usize> {
     check_length("reward weights", w, outcome.mu_expert.len())?;
     check_finite("reward weights", w)?;
+    if outcome.iterations.is_empty() {
+        return Err(IrlError::Empty("outcome's iterations"));
+    }
     let values = outcome.iterations.iter().map(|it| dot(w, &it.mu));
     let (best, _) = values.enumerate().fold((0, f64::NEG_INFINITY), |b, (i, v)| if v > b.1 { (i, v) } else { b });
     Ok(best)
@@ -278,6 +281,15 @@ pub fn apprenticeship_observed(
     let k = features.n_features();
     check_length("expert feature expectations", mu_expert, k)?;
     check_finite("expert feature expectations", mu_expert)?;
+    // Distances are sums of squares: entries above about 1e154 would overflow them
+    // (t = inf was reported for mu_E = [1e300, -1e300]).
+    if let Some(index) = mu_expert.iter().position(|x| x.abs() > MAX_FEATURE_EXPECTATION) {
+        return Err(IrlError::Config {
+            name: "expert feature expectation",
+            value: mu_expert[index],
+            why: "too large: distances between feature expectations would overflow (at most 1e150)",
+        });
+    }
 
     let mut mu_solver = MuSolver::new(mdp, MU_TOLERANCE)?;
     let mut planner = planner.prepare(mdp)?;
@@ -336,6 +348,9 @@ pub fn apprenticeship_observed(
         clipped,
     })
 }
+
+/// The largest `|mu_E|` entry accepted: squares of differences stay finite.
+const MAX_FEATURE_EXPECTATION: f64 = 1e150;
 
 /// MDPs with at least this many states get their feature expectations from the
 /// iterative (multigrid) evaluator; smaller ones from the sparse LU.

@@ -248,6 +248,9 @@ fn bad_inputs_are_errors() {
         assert!(matches!(err, IrlError::NonFinite { index: 0, .. }), "{err:?}");
         let err = apprenticeship(&mdp, &features, &mu_e[..2], &planner, &config).unwrap_err();
         assert!(matches!(err, IrlError::Length { got: 2, expected: 3, .. }), "{err:?}");
+        // Finite but so large that the distances overflow (t was reported as inf).
+        let err = apprenticeship(&mdp, &features, &[1e300, -1e300, 0.0], &planner, &config).unwrap_err();
+        assert!(matches!(err, IrlError::Config { name: "expert feature expectation", .. }), "{err:?}");
         for epsilon in [-1.0, f64::NAN, f64::INFINITY] {
             let err =
                 apprenticeship(&mdp, &features, &mu_e, &planner, &Config { epsilon, ..config.clone() }).unwrap_err();
@@ -263,4 +266,7 @@ fn bad_inputs_are_errors() {
     let outcome = apprenticeship(&mdp, &features, &mu_e, &planner, &Config::default()).unwrap();
     assert!(matches!(best_policy(&outcome, &[1.0]), Err(IrlError::Length { .. })));
     assert!(matches!(best_policy(&outcome, &[f64::NAN, 0.0, 0.0]), Err(IrlError::NonFinite { .. })));
+    // An outcome with no iteration (its fields are public) has no best policy.
+    let empty = irl::Outcome { iterations: Vec::new(), ..outcome };
+    assert!(matches!(best_policy(&empty, &[1.0, 0.0, 0.0]), Err(IrlError::Empty(_))));
 }
