@@ -126,10 +126,11 @@ fn integers<'de, D: serde::Deserializer<'de>>(deserializer: D) -> std::result::R
     Vec::<Integer>::deserialize(deserializer).map(|v| v.into_iter().map(|i| i.0).collect())
 }
 
+/// An optional list; `null` is absent, as serde's `Option` reads it.
 fn optional_integers<'de, D: serde::Deserializer<'de>>(
     deserializer: D,
 ) -> std::result::Result<Option<Vec<usize>>, D::Error> {
-    integers(deserializer).map(Some)
+    Option::<Vec<Integer>>::deserialize(deserializer).map(|v| v.map(|v| v.into_iter().map(|i| i.0).collect()))
 }
 
 /// One `[state, action, next_state, probability]` row; a row of another length is
@@ -781,7 +782,7 @@ pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: us
         return Err(FormatError::invalid(path, "demonstrations hold no trajectory"));
     }
     for (i, t) in demos.trajectories.iter().enumerate() {
-        let Some(features) = t.extra.get("features") else { continue };
+        let Some(features) = t.extra.get("features").filter(|f| !f.is_null()) else { continue };
         let rows = features.as_array().ok_or_else(|| {
             FormatError::invalid(path, format!("trajectory {i}: features is not a list of per-step vectors"))
         })?;
@@ -811,12 +812,13 @@ pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: us
     Ok(trajectories)
 }
 
-/// Writes trajectories as a demonstrations file.
-pub fn demos_to_json(trajectories: &[Trajectory]) -> DemosJson {
+/// Writes trajectories as a demonstrations file (moved, not copied: `sample` may hold
+/// 10^8 steps).
+pub fn demos_to_json(trajectories: Vec<Trajectory>) -> DemosJson {
     DemosJson {
         trajectories: trajectories
-            .iter()
-            .map(|t| TrajectoryJson { states: t.states.clone(), actions: t.actions.clone(), extra: BTreeMap::new() })
+            .into_iter()
+            .map(|t| TrajectoryJson { states: t.states, actions: t.actions, extra: BTreeMap::new() })
             .collect(),
     }
 }

@@ -411,15 +411,8 @@ fn check_recorded_features(path: &Path, world: &HighwayMdp) -> Result<(), Failur
     let bytes = std::fs::read(path).map_err(|e| input(format!("{}: {e}", path.display())))?;
     let demos: DemosJson = serde_json::from_slice(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
     for (i, t) in demos.trajectories.iter().enumerate() {
+        // format::read_demos, called first, checked one list of k numbers per state.
         let Some(rows) = t.extra.get("features").and_then(serde_json::Value::as_array) else { continue };
-        if rows.len() != t.states.len() {
-            return Err(input(format!(
-                "{}: trajectory {i}: {} feature rows for {} states",
-                path.display(),
-                rows.len(),
-                t.states.len()
-            )));
-        }
         for (step, (row, &s)) in rows.iter().zip(&t.states).enumerate() {
             let recorded: Vec<f64> =
                 row.as_array().into_iter().flatten().filter_map(serde_json::Value::as_f64).collect();

@@ -114,7 +114,8 @@ struct SolveArgs {
     /// MDP file (JSON or .npz, see docs/formats.md).
     #[arg(long)]
     mdp: PathBuf,
-    /// Reward weights: a JSON array of k numbers (default: the MDP file's reward_weights).
+    /// Reward weights: a JSON array of k numbers, or an MDP file (JSON or .npz) whose
+    /// reward_weights to use (default: the MDP file's reward_weights).
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Print exactly one JSON object {"values", "policy", "objective"} on stdout.
@@ -222,7 +223,6 @@ fn print(bytes: &[u8]) -> Result<(), Failure> {
     }
 }
 
-/// The reward weights from `--weights` or the MDP file.
 /// The weights of `--weights`, else the MDP file's `reward_weights`; `hint` says what
 /// to do without either.
 fn weights(file: &MdpFile, mdp_path: &Path, weights: Option<&Path>, hint: &str) -> Result<Vec<f64>, Failure> {
@@ -364,9 +364,10 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let trajectories = mdp_core::sample_trajectories(&file.mdp, &plan.policy, args.trajectories, horizon, &mut rng);
-    let bytes = serde_json::to_vec(&format::demos_to_json(&trajectories)).map_err(internal)?;
+    let count = trajectories.len();
+    let bytes = serde_json::to_vec(&format::demos_to_json(trajectories)).map_err(internal)?;
     write_atomically(&args.out, &bytes).map_err(|e| input(format!("{}: {e}", args.out.display())))?;
-    eprintln!("wrote {} trajectories of {horizon} steps to {}", trajectories.len(), args.out.display());
+    eprintln!("wrote {count} trajectories of {horizon} steps to {}", args.out.display());
     Ok(())
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 /// Writes `bytes` to `path` atomically: into a temporary file beside it, then renamed
 /// over `path`. On any error the temporary file is removed and `path` is untouched.
-/// See [`write_through`] for symbolic links and special files.
+/// See [`write_through`] for symbolic links, special files and descriptors.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
     write_through(path, |tmp| {
         let mut file = std::fs::File::create(tmp)?;
@@ -15,23 +15,27 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
     })
 }
 
-/// Lets `write` produce the file at a temporary path beside `path` (same extension,
-/// for writers that choose the format by it), then renames it over `path`. On any
-/// error the temporary file is removed and `path` is untouched.
+/// Lets `write` produce the file at a temporary path (same extension, for writers that
+/// choose the format by it), then moves it to `path`. On any error the temporary file
+/// is removed and `path` is untouched.
 ///
-/// - A symbolic link is followed: the file it points to is replaced, the link stays.
-/// - An existing regular file keeps its permissions.
-/// - A special file (a pipe, `/dev/null`, `/dev/stdout`, a terminal) is written into,
-///   from the finished temporary file, instead of being replaced.
+/// - A regular file (new or existing) is written beside its final place and renamed
+///   over it. A symbolic link is followed: the file it points to is replaced, the link
+///   stays. An existing file keeps its permissions.
+/// - A special file (a pipe, a device such as `/dev/null`, a terminal) and an open
+///   descriptor (`/dev/stdout`, `/dev/fd/N`, `/proc/self/fd/N`, whatever it refers to,
+///   so that `>> log` appends) are written into, in append mode, from a finished
+///   temporary file in a fresh private directory of the temp dir.
 /// - A directory is refused, with nothing written.
 pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), E> {
     if ends_with_separator(path) {
         return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a directory, expected a file name").into());
     }
-    // The kernel follows the links for `metadata` and `canonicalize`, including
-    // `/proc`'s (`/dev/stdout` on a pipe); a dangling link is followed by hand.
+    let descriptor = through_descriptor(path);
+    // The kernel follows the links for `metadata` and `canonicalize`; a dangling link
+    // is followed by hand.
     let (target, existing) = match std::fs::metadata(path) {
-        Ok(meta) if meta.is_file() => (std::fs::canonicalize(path)?, Some(meta)),
+        Ok(meta) if meta.is_file() && !descriptor => (std::fs::canonicalize(path)?, Some(meta)),
         Ok(meta) => (path.to_owned(), Some(meta)),
         Err(e) if e.kind() == io::ErrorKind::NotFound => (resolve_links(path)?, None),
         Err(e) => return Err(e.into()),
@@ -39,38 +43,83 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
     if existing.as_ref().is_some_and(|meta| meta.is_dir()) {
         return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a directory, expected a file name").into());
     }
-    let special = existing.as_ref().is_some_and(|meta| !meta.is_file());
-    // A special file's directory (`/dev`) is no place for a temporary file.
-    let dir = match target.parent() {
-        _ if special => std::env::temp_dir(),
-        Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
-        _ => PathBuf::from("."),
-    };
     let name = target.file_name().ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "not a file name"))?;
     let stem = target.file_stem().unwrap_or(name).to_string_lossy();
     let extension = target.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    if descriptor || existing.as_ref().is_some_and(|meta| !meta.is_file()) {
+        // Not in the special file's directory (`/dev`), nor under a guessable name in
+        // the shared temp dir, where a planted link would be followed.
+        let private = private_dir()?;
+        let tmp = private.join(format!("{stem}{extension}"));
+        let result = write(&tmp).and_then(|()| {
+            let mut into = std::fs::OpenOptions::new().append(true).open(&target)?;
+            io::copy(&mut std::fs::File::open(&tmp)?, &mut into)?;
+            into.flush()?;
+            Ok(())
+        });
+        let _ = std::fs::remove_dir_all(&private);
+        return result;
+    }
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
+        _ => PathBuf::from("."),
+    };
     let tmp = dir.join(format!(".{stem}.tmp-{}{extension}", std::process::id()));
     let result = write(&tmp).and_then(|()| {
-        match &existing {
-            Some(_) if special => {
-                // A pipe or a device: copy into it, as a shell redirection would.
-                let mut into = std::fs::OpenOptions::new().write(true).open(&target)?;
-                io::copy(&mut std::fs::File::open(&tmp)?, &mut into)?;
-                into.flush()?;
-                std::fs::remove_file(&tmp)?;
-            }
-            Some(meta) => {
-                std::fs::set_permissions(&tmp, meta.permissions())?;
-                std::fs::rename(&tmp, &target)?;
-            }
-            None => std::fs::rename(&tmp, &target)?,
+        if let Some(meta) = &existing {
+            std::fs::set_permissions(&tmp, meta.permissions())?;
         }
+        std::fs::rename(&tmp, &target)?;
         Ok(())
     });
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Whether `path`, or a link on the way from it, names an open file descriptor
+/// (`/dev/stdout`, `/dev/fd/1`, `/proc/self/fd/1`).
+fn through_descriptor(path: &Path) -> bool {
+    let names_descriptor = |p: &Path| {
+        let text = p.to_string_lossy();
+        matches!(&*text, "/dev/stdout" | "/dev/stderr" | "/dev/stdin")
+            || text.starts_with("/dev/fd/")
+            || (text.starts_with("/proc/") && text.contains("/fd/"))
+    };
+    let mut current = path.to_owned();
+    for _ in 0..40 {
+        if names_descriptor(&current) {
+            return true;
+        }
+        let Ok(link) = std::fs::read_link(&current) else { return false };
+        current = match current.parent() {
+            Some(dir) if link.is_relative() => dir.join(link),
+            _ => link,
+        };
+    }
+    false
+}
+
+/// A new directory in the temp dir that only this user can enter; `create_dir` fails
+/// on anything already there, a link included.
+fn private_dir() -> io::Result<PathBuf> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static NEXT: AtomicUsize = AtomicUsize::new(0);
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let mut builder = std::fs::DirBuilder::new();
+    #[cfg(unix)]
+    std::os::unix::fs::DirBuilderExt::mode(&mut builder, 0o700);
+    for _ in 0..100 {
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!(".apprentice-{}-{nanos}-{n}", std::process::id()));
+        match builder.create(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(io::Error::new(io::ErrorKind::AlreadyExists, "no free name for a private temporary directory"))
 }
 
 /// Fails early, before the work (a two-minute drive, a plan), if `out` cannot be
@@ -178,6 +227,18 @@ mod tests {
             .unwrap()
             .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp-"));
         assert_eq!(leftovers.count(), 0);
+        // An open descriptor is written into, in append mode: a `>> log` keeps its lines.
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            let log = dir.join("log.txt");
+            std::fs::write(&log, "line1\n").unwrap();
+            let open = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+            let through = PathBuf::from(format!("/proc/self/fd/{}", open.as_raw_fd()));
+            write_atomically(&through, b"appended").unwrap();
+            assert_eq!(std::fs::read(&log).unwrap(), b"line1\nappended");
+            drop(open);
+        }
         let in_dev = std::fs::read_dir("/dev").unwrap().filter(|e| {
             e.as_ref().unwrap().file_name().to_string_lossy().contains(&format!(".tmp-{}", std::process::id()))
         });

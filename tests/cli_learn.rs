@@ -236,6 +236,11 @@ fn bad_demonstrations_and_flags() {
         learned(json!({"trajectories": [{"states": [0, 1, 2.0], "actions": [0, 1.0, 0]}]})),
         learned(json!({"trajectories": [{"states": [0, 1, 2], "actions": [0, 1, 0]}]}))
     );
+    // `null` optional fields (Python's None) are absent, as before the readers above.
+    assert_eq!(
+        learned(json!({"trajectories": [{"states": [0, 1, 2], "actions": null, "features": null}]})),
+        learned(json!({"trajectories": [{"states": [0, 1, 2]}]}))
+    );
     check(json!({"trajectory": []}), &["unknown field", "trajectory"]);
     check(json!([[{"states": [0, 1]}]]), &["expected a json object with named fields", "found an array"]);
     check(json!({"trajectories": [[[0, 1]]]}), &["trajectories[0]", "expected a trajectory object"]);

@@ -120,7 +120,7 @@ fn demos(n: usize, m: usize, k: usize) -> impl Strategy<Value = Vec<u8>> {
                 actions: with_actions.then(|| steps.iter().map(|s| s.1).collect()),
             })
             .collect();
-        let mut json = serde_json::to_value(demos_to_json(&trajectories)).unwrap();
+        let mut json = serde_json::to_value(demos_to_json(trajectories)).unwrap();
         for (t, (steps, _, with_features)) in json["trajectories"].as_array_mut().unwrap().iter_mut().zip(&ts) {
             if *with_features {
                 t["features"] = steps.iter().map(|s| s.2.clone()).collect::<Vec<_>>().into();

@@ -258,12 +258,12 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     let (two, one) = (&ours[0], &ours[2]);
     if two.1.to_bits() != one.1.to_bits() {
         return Err(format!(
-            "apprentice learn depends on the thread count: (1 - gamma) t {} on two threads against {} on one",
+            "apprentice learn depends on the thread count: (1 - gamma) t {} with the default threads against {} on one",
             two.1, one.1
         ));
     }
     println!(
-        "The second core: {:.2}x (one thread's median over the default's), the same (1 - gamma) t on both.",
+        "The default threads over one: {:.2}x (one thread's median over the default's), the same (1 - gamma) t (seven digits) on both.",
         median(one.0.clone()) / median(two.0.clone())
     );
     Ok(())

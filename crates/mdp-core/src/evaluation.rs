@@ -166,11 +166,12 @@ fn check_features(mdp: &TabularMdp, features: &Features) -> Result<()> {
 /// `r_pi(s) = sum_a pi(a|s) R(s, a)`.
 ///
 /// # Panics
-/// If `reward` has fewer states than `policy` (or, for a state-action reward, fewer
-/// actions); [`Reward::check`] says whether a reward fits an MDP.
+/// If `reward` and `policy` differ in their number of states (or, for a state-action
+/// reward, of actions); [`Reward::check`] says whether a reward fits an MDP.
 pub fn policy_reward(reward: &Reward, policy: &Policy) -> Vec<f64> {
-    assert!(
-        reward.n_states() >= policy.n_states(),
+    assert_eq!(
+        reward.n_states(),
+        policy.n_states(),
         "policy_reward: a reward of {} states for a policy of {}",
         reward.n_states(),
         policy.n_states()
@@ -197,7 +198,8 @@ pub fn policy_reward(reward: &Reward, policy: &Policy) -> Vec<f64> {
 /// sparse ones.
 ///
 /// # Panics
-/// If `features`, `policy` and `visitation` do not have the same number of states.
+/// If `features`, `policy` and `visitation` do not have the same number of states, or
+/// state-action features and `policy` the same number of actions.
 pub fn features_from_visitation(features: &Features, policy: &Policy, visitation: &[f64]) -> Vec<f64> {
     assert!(
         features.n_states() == policy.n_states() && visitation.len() == policy.n_states(),
@@ -206,6 +208,14 @@ pub fn features_from_visitation(features: &Features, policy: &Policy, visitation
         policy.n_states(),
         visitation.len()
     );
+    if let crate::FeatureKind::StateAction { n_actions } = features.kind() {
+        assert_eq!(
+            n_actions,
+            policy.n_actions(),
+            "features_from_visitation: features of {n_actions} actions for a policy of {}",
+            policy.n_actions()
+        );
+    }
     let mut mu = vec![0.0; features.n_features()];
     for (s, &ds) in visitation.iter().enumerate() {
         if ds == 0.0 {

@@ -165,7 +165,8 @@ const CORRECTION_EVERY: usize = 16;
 /// better cut short (docs/performance.md).
 const CORRECTION_MAX_ITERATIONS: usize = 15;
 
-/// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay).
+/// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay), and
+/// after [`EXACT_STEPS_AFTER`] sweeps by exact Newton steps.
 pub const ACCELERATION_MIN_STATES: usize = 4096;
 
 /// Sweeps after which an MDP of fewer than [`ACCELERATION_MIN_STATES`] states takes
