@@ -166,7 +166,7 @@ const CORRECTION_EVERY: usize = 16;
 const CORRECTION_MAX_ITERATIONS: usize = 15;
 
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay), and
-/// after [`EXACT_STEPS_AFTER`] sweeps by exact Newton steps.
+/// after 10,000 sweeps by exact Newton steps (see the crate documentation).
 pub const ACCELERATION_MIN_STATES: usize = 4096;
 
 /// Sweeps after which an MDP of fewer than [`ACCELERATION_MIN_STATES`] states takes
