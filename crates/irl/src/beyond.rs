@@ -31,7 +31,7 @@ use std::hash::{Hash, Hasher};
 
 use mdp_core::{FeatureKind, Features, Mixture, Policy, TabularMdp, dot};
 
-use crate::error::{IrlError, Result, check_finite, check_length};
+use crate::error::{IrlError, Result};
 
 /// Which method produced a [`BeyondOutcome`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -195,8 +195,7 @@ pub(crate) fn check_inputs(mdp: &TabularMdp, features: &Features, mu_expert: &[f
         return Err(IrlError::Length { what: "feature map (actions)", got: n_actions, expected: mdp.n_actions() });
     }
     let k = features.n_features();
-    check_length("expert feature expectations", mu_expert, k)?;
-    check_finite("expert feature expectations", mu_expert)?;
+    crate::learn::check_mu_expert(mu_expert, k)?;
     Ok(k)
 }
 

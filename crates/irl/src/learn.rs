@@ -279,17 +279,7 @@ pub fn apprenticeship_observed(
     config.validate()?;
     check_features(mdp, features)?;
     let k = features.n_features();
-    check_length("expert feature expectations", mu_expert, k)?;
-    check_finite("expert feature expectations", mu_expert)?;
-    // Distances are sums of squares: entries above about 1e154 would overflow them
-    // (t = inf was reported for mu_E = [1e300, -1e300]).
-    if let Some(index) = mu_expert.iter().position(|x| x.abs() > MAX_FEATURE_EXPECTATION) {
-        return Err(IrlError::Config {
-            name: "expert feature expectation",
-            value: mu_expert[index],
-            why: "too large: distances between feature expectations would overflow (at most 1e150)",
-        });
-    }
+    check_mu_expert(mu_expert, k)?;
 
     let mut mu_solver = MuSolver::new(mdp, MU_TOLERANCE)?;
     let mut planner = planner.prepare(mdp)?;
@@ -351,6 +341,22 @@ pub fn apprenticeship_observed(
 
 /// The largest `|mu_E|` entry accepted: squares of differences stay finite.
 const MAX_FEATURE_EXPECTATION: f64 = 1e150;
+
+/// Checks `mu_E`: `k` finite entries, none so large that the distances between feature
+/// expectations (sums of squares) overflow (`t = inf` was reported for `mu_E = [1e300,
+/// -1e300]`). Shared by every method.
+pub(crate) fn check_mu_expert(mu_expert: &[f64], k: usize) -> Result<()> {
+    check_length("expert feature expectations", mu_expert, k)?;
+    check_finite("expert feature expectations", mu_expert)?;
+    match mu_expert.iter().position(|x| x.abs() > MAX_FEATURE_EXPECTATION) {
+        Some(index) => Err(IrlError::Config {
+            name: "expert feature expectation",
+            value: mu_expert[index],
+            why: "too large: distances between feature expectations would overflow (at most 1e150)",
+        }),
+        None => Ok(()),
+    }
+}
 
 /// MDPs with at least this many states get their feature expectations from the
 /// iterative (multigrid) evaluator; smaller ones from the sparse LU.

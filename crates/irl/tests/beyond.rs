@@ -311,4 +311,11 @@ fn bad_inputs_are_errors() {
     assert!(matches!(maxent(&mdp, &phi, &[1.0, 1.0], &bad), Err(IrlError::Config { name: "tolerance", .. })));
     let other = Features::state(4, 2, vec![0.5; 8]).unwrap();
     assert!(matches!(maxent(&mdp, &other, &[1.0, 1.0], &MaxEntConfig::default()), Err(IrlError::Length { .. })));
+    // As for projection and max-margin: an mu_E whose distances would overflow.
+    let huge = [1e300, -1e300];
+    let refused =
+        |r: Result<(), IrlError>| matches!(r, Err(IrlError::Config { name: "expert feature expectation", .. }));
+    assert!(refused(lpal(&mdp, &phi, &huge, &LpalConfig::default()).map(drop)));
+    assert!(refused(mwal(&mdp, &phi, &huge, &planner, &MwalConfig::default()).map(drop)));
+    assert!(refused(maxent(&mdp, &phi, &huge, &MaxEntConfig::default()).map(drop)));
 }
