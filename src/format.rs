@@ -139,30 +139,41 @@ struct TransitionRow([f64; 4]);
 
 impl<'de> Deserialize<'de> for TransitionRow {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
-        use serde::de::{Error, IgnoredAny, SeqAccess};
+        use serde::de::SeqAccess;
         struct Visitor;
         impl<'de> serde::de::Visitor<'de> for Visitor {
             type Value = TransitionRow;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a transition row [state, action, next_state, probability]")
             }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<TransitionRow, A::Error> {
-                let mut row = [0.0; 4];
-                for (i, x) in row.iter_mut().enumerate() {
-                    *x = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(i, &self))?;
-                }
-                let mut len = 4;
-                while seq.next_element::<IgnoredAny>()?.is_some() {
-                    len += 1;
-                }
-                if len > 4 {
-                    return Err(A::Error::invalid_length(len, &self));
-                }
-                Ok(TransitionRow(row))
+            fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> std::result::Result<TransitionRow, A::Error> {
+                exactly(seq, &self).map(TransitionRow)
             }
         }
         deserializer.deserialize_seq(Visitor)
     }
+}
+
+/// Exactly `N` numbers from `seq`; a list of another length is `invalid_length` with
+/// its whole length (serde's arrays stop at the first extra entry, "trailing
+/// characters").
+fn exactly<'de, A: serde::de::SeqAccess<'de>, const N: usize>(
+    mut seq: A,
+    expected: &dyn serde::de::Expected,
+) -> std::result::Result<[f64; N], A::Error> {
+    use serde::de::{Error, IgnoredAny};
+    let mut row = [0.0; N];
+    for (i, x) in row.iter_mut().enumerate() {
+        *x = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(i, expected))?;
+    }
+    let mut len = N;
+    while seq.next_element::<IgnoredAny>()?.is_some() {
+        len += 1;
+    }
+    if len > N {
+        return Err(A::Error::invalid_length(len, expected));
+    }
+    Ok(row)
 }
 
 fn transition_rows<'de, D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Vec<[f64; 4]>, D::Error> {
@@ -212,24 +223,14 @@ impl Serialize for FeaturePair {
 /// (`features.rows[3][0]: invalid length 3, expected ...`).
 impl<'de> Deserialize<'de> for FeaturePair {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
-        use serde::de::Error;
         struct Pair;
         impl<'de> serde::de::Visitor<'de> for Pair {
             type Value = FeaturePair;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a pair [feature index, value]")
             }
-            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<FeaturePair, A::Error> {
-                let index = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(0, &self))?;
-                let value = seq.next_element()?.ok_or_else(|| A::Error::invalid_length(1, &self))?;
-                let mut len = 2;
-                while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {
-                    len += 1;
-                }
-                if len != 2 {
-                    return Err(A::Error::invalid_length(len, &self));
-                }
-                Ok(FeaturePair { index, value })
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> std::result::Result<FeaturePair, A::Error> {
+                exactly(seq, &self).map(|[index, value]| FeaturePair { index, value })
             }
         }
         deserializer.deserialize_seq(Pair)

@@ -117,17 +117,7 @@ impl GridworldConfig {
         if !(0.0..1.0).contains(&self.gamma) {
             return bad("gamma", self.gamma, "expected a discount in [0, 1)");
         }
-        if !(self.nonzero_probability > 0.0 && self.nonzero_probability <= 1.0) {
-            return bad("nonzero_probability", self.nonzero_probability, "expected a probability in (0, 1]");
-        }
-        if acceptance(self.n_macrocells(), self.nonzero_probability) < MIN_ACCEPTANCE {
-            return bad(
-                "nonzero_probability",
-                self.nonzero_probability,
-                "too small: fewer than one draw in a million would have two non-zero weights",
-            );
-        }
-        Ok(())
+        check_nonzero_probability(self.n_macrocells(), self.nonzero_probability)
     }
 
     /// Macrocells per side, `ceil(size / macrocell)`.
@@ -222,7 +212,6 @@ pub fn sample_true_weights<R: rand::Rng + ?Sized>(
     nonzero_probability: f64,
     rng: &mut R,
 ) -> Result<Vec<f64>, GridworldError> {
-    let bad = |value, why| Err(GridworldError::Config { name: "nonzero_probability", value, why });
     if n < 2 {
         return Err(GridworldError::Config {
             name: "macrocells",
@@ -230,12 +219,7 @@ pub fn sample_true_weights<R: rand::Rng + ?Sized>(
             why: "footnote 7 needs at least two macrocells",
         });
     }
-    if !(nonzero_probability > 0.0 && nonzero_probability <= 1.0) {
-        return bad(nonzero_probability, "expected a probability in (0, 1]");
-    }
-    if acceptance(n, nonzero_probability) < MIN_ACCEPTANCE {
-        return bad(nonzero_probability, "too small: fewer than one draw in a million would have two non-zero weights");
-    }
+    check_nonzero_probability(n, nonzero_probability)?;
     loop {
         let mut w: Vec<f64> =
             (0..n).map(|_| if rng.random_bool(nonzero_probability) { rng.random::<f64>() } else { 0.0 }).collect();
@@ -246,6 +230,20 @@ pub fn sample_true_weights<R: rand::Rng + ?Sized>(
         w.iter_mut().for_each(|x| *x /= l1);
         return Ok(w);
     }
+}
+
+/// `nonzero_probability` is in `(0, 1]` and keeps at least [`MIN_ACCEPTANCE`] of the
+/// draws of `n` weights (the check of [`GridworldConfig::validate`] and
+/// [`sample_true_weights`]).
+fn check_nonzero_probability(n: usize, p: f64) -> Result<(), GridworldError> {
+    let bad = |why| Err(GridworldError::Config { name: "nonzero_probability", value: p, why });
+    if !(p > 0.0 && p <= 1.0) {
+        return bad("expected a probability in (0, 1]");
+    }
+    if acceptance(n, p) < MIN_ACCEPTANCE {
+        return bad("too small: fewer than one draw in a million would have two non-zero weights");
+    }
+    Ok(())
 }
 
 /// Smallest probability that a draw of [`sample_true_weights`] is kept.
