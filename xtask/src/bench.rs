@@ -18,7 +18,8 @@
 //!    the reference, in three rounds (ours, ours, ours, reference), so that a change
 //!    in the machine's load falls on both sides; each side's median is reported, each
 //!    command must give the same distance in every round, and the one-thread run the
-//!    same distance as the default. Printed: each time, the ratios of the medians,
+//!    same distance as the default; untimed, the default's and the one-thread run's
+//!    `--json` reports must be the same bytes. Printed: each time, the ratios of the medians,
 //!    the second core's gain, and
 //!    the final distances `(1 - gamma) ||mu_E - mu_bar||_2` after 30 iterations (ours:
 //!    the `(1 - gamma) t` of the summary that the command prints, `final t = ... ((1 -
@@ -186,24 +187,25 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         ("apprentice learn, one thread (RAYON_NUM_THREADS=1)", &[], Some("1")),
     ];
     let mut ours: Vec<(Vec<f64>, f64)> = vec![(Vec::new(), f64::NAN); variants.len()];
-    let run_ours = |extra: &[&str], threads: Option<&str>| -> Result<(f64, f64), String> {
-        // The default variants run with rayon's default (all cores), whatever the
-        // caller's environment says.
+    // The command, with `extra` arguments, on `threads` threads (`None`:
+    // rayon's default, all cores, whatever the caller's environment says).
+    let learn = |extra: &[&str], threads: Option<&str>| -> Command {
         let mut command = Command::new(&apprentice);
         match threads {
             Some(threads) => command.env("RAYON_NUM_THREADS", threads),
             None => command.env_remove("RAYON_NUM_THREADS"),
         };
+        command
+            .args(["learn", "--mdp"])
+            .arg(&grid)
+            .args(["--exact-expert", "--method", "projection", "--epsilon", "0"])
+            .args(["--max-iterations", &iterations])
+            .args(extra);
+        command
+    };
+    let run_ours = |extra: &[&str], threads: Option<&str>| -> Result<(f64, f64), String> {
         let started = Instant::now();
-        let out = run(
-            command
-                .args(["learn", "--mdp"])
-                .arg(&grid)
-                .args(["--exact-expert", "--method", "projection", "--epsilon", "0"])
-                .args(["--max-iterations", &iterations])
-                .args(extra),
-            "apprentice learn",
-        )?;
+        let out = run(&mut learn(extra, threads), "apprentice learn")?;
         let seconds = started.elapsed().as_secs_f64();
         let t_scaled = summary_t_scaled(&out).ok_or_else(|| format!("apprentice learn printed no final t: {out:?}"))?;
         Ok((seconds, t_scaled))
@@ -262,9 +264,17 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
             two.1, one.1
         ));
     }
+    // The summary has seven digits; the whole `--json` report (every t, w, mu and
+    // policy, to the last bit that `{}` prints), untimed, must agree too.
+    let report = |threads: Option<&str>| run(&mut learn(&["--json"], threads), "apprentice learn --json");
+    let (two_json, one_json) = (report(None)?, report(Some("1"))?);
+    if two_json != one_json {
+        return Err("apprentice learn --json depends on the thread count: the reports differ".into());
+    }
     println!(
-        "The default threads over one: {:.2}x (one thread's median over the default's), the same (1 - gamma) t (seven digits) on both.",
-        median(one.0.clone()) / median(two.0.clone())
+        "The default threads over one: {:.2}x (one thread's median over the default's); the same --json report, byte for byte ({} bytes), on both.",
+        median(one.0.clone()) / median(two.0.clone()),
+        two_json.len()
     );
     Ok(())
 }
