@@ -51,6 +51,19 @@ pub enum IrlError {
         /// The offending value.
         value: f64,
     },
+    /// An entry is finite but too large for the computation that uses it (the
+    /// distances between feature expectations would overflow).
+    #[error("{what} entry {index} is {value:e}, expected at most {limit:e} in absolute value")]
+    TooLarge {
+        /// Which vector.
+        what: &'static str,
+        /// Position of the entry.
+        index: usize,
+        /// The offending value.
+        value: f64,
+        /// The largest absolute value accepted.
+        limit: f64,
+    },
     /// A weight that must be non-negative is negative.
     #[error("{what} entry {index} is {value}, expected a non-negative number")]
     Negative {

@@ -349,10 +349,11 @@ pub(crate) fn check_mu_expert(mu_expert: &[f64], k: usize) -> Result<()> {
     check_length("expert feature expectations", mu_expert, k)?;
     check_finite("expert feature expectations", mu_expert)?;
     match mu_expert.iter().position(|x| x.abs() > MAX_FEATURE_EXPECTATION) {
-        Some(index) => Err(IrlError::Config {
-            name: "expert feature expectation",
+        Some(index) => Err(IrlError::TooLarge {
+            what: "expert feature expectations",
+            index,
             value: mu_expert[index],
-            why: "too large: distances between feature expectations would overflow (at most 1e150)",
+            limit: MAX_FEATURE_EXPECTATION,
         }),
         None => Ok(()),
     }

@@ -250,7 +250,7 @@ fn bad_inputs_are_errors() {
         assert!(matches!(err, IrlError::Length { got: 2, expected: 3, .. }), "{err:?}");
         // Finite but so large that the distances overflow (t was reported as inf).
         let err = apprenticeship(&mdp, &features, &[1e300, -1e300, 0.0], &planner, &config).unwrap_err();
-        assert!(matches!(err, IrlError::Config { name: "expert feature expectation", .. }), "{err:?}");
+        assert!(matches!(err, IrlError::TooLarge { index: 0, limit: 1e150, .. }), "{err:?}");
         for epsilon in [-1.0, f64::NAN, f64::INFINITY] {
             let err =
                 apprenticeship(&mdp, &features, &mu_e, &planner, &Config { epsilon, ..config.clone() }).unwrap_err();

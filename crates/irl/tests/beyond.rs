@@ -313,8 +313,9 @@ fn bad_inputs_are_errors() {
     assert!(matches!(maxent(&mdp, &other, &[1.0, 1.0], &MaxEntConfig::default()), Err(IrlError::Length { .. })));
     // As for projection and max-margin: an mu_E whose distances would overflow.
     let huge = [1e300, -1e300];
-    let refused =
-        |r: Result<(), IrlError>| matches!(r, Err(IrlError::Config { name: "expert feature expectation", .. }));
+    let refused = |r: Result<(), IrlError>| {
+        matches!(r, Err(IrlError::TooLarge { what: "expert feature expectations", index: 0, .. }))
+    };
     assert!(refused(lpal(&mdp, &phi, &huge, &LpalConfig::default()).map(drop)));
     assert!(refused(mwal(&mdp, &phi, &huge, &planner, &MwalConfig::default()).map(drop)));
     assert!(refused(maxent(&mdp, &phi, &huge, &MaxEntConfig::default()).map(drop)));
