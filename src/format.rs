@@ -328,15 +328,35 @@ fn json_message(e: &serde_path_to_error::Error<serde_json::Error>) -> String {
     }
 }
 
+/// A finite, non-negative, integral number.
+fn is_integer(x: f64) -> bool {
+    x.is_finite() && x >= 0.0 && x.fract() == 0.0
+}
+
+/// `x` for a message: in exponent form from `1e16`, where `{}` would print every digit
+/// (309 of them for `1e308`).
+fn shown(x: f64) -> String {
+    if x.abs() < 1e16 { format!("{x}") } else { format!("{x:e}") }
+}
+
 /// Converts a parsed JSON MDP file into the checked types.
 pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
-    let is_index = |x: f64| x.is_finite() && x >= 0.0 && x.fract() == 0.0 && x < u32::MAX as f64;
     for (row, &[s, a, next, _]) in json.transitions.iter().enumerate() {
-        for (what, x) in [("state", s), ("action", a), ("next state", next)] {
-            if !is_index(x) {
+        for (what, x, count) in
+            [("state", s, json.states), ("action", a, json.actions), ("next state", next, json.states)]
+        {
+            if !is_integer(x) {
                 return Err(FormatError::invalid(
                     path,
-                    format!("transition row {row}: {what} {x} is not a non-negative integer"),
+                    format!("transition row {row}: {what} {} is not a non-negative integer", shown(x)),
+                ));
+            }
+            // Larger indices are out of range of any MDP this reads (it counts in u32);
+            // the smaller ones `TabularMdp::new` checks against the counts.
+            if x >= u32::MAX as f64 {
+                return Err(FormatError::invalid(
+                    path,
+                    format!("transition row {row}: {what} {} is out of range (there are {count})", shown(x)),
                 ));
             }
         }
@@ -430,16 +450,16 @@ fn check_sparse_indices(path: &Path, sparse: &SparseFeaturesJson) -> Result<()> 
     let k = sparse.n_features;
     for (state, row) in sparse.rows.iter().enumerate() {
         for &FeaturePair { index, .. } in row {
-            if !(index.is_finite() && index >= 0.0 && index.fract() == 0.0) {
+            if !is_integer(index) {
                 return Err(FormatError::invalid(
                     path,
-                    format!("feature index {index} of state {state} is not a non-negative integer"),
+                    format!("feature index {} of state {state} is not a non-negative integer", shown(index)),
                 ));
             }
             if index >= k as f64 {
                 return Err(FormatError::invalid(
                     path,
-                    format!("feature {index} of state {state} is out of range (there are {k} features)"),
+                    format!("feature {} of state {state} is out of range (there are {k} features)", shown(index)),
                 ));
             }
         }

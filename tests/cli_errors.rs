@@ -107,6 +107,19 @@ fn bad_indices() {
     let mut file = valid();
     file["transitions"][2] = json!([0.5, 1, 2, 1.0]);
     check_mdp(file, &["transition row 2", "state 0.5 is not a non-negative integer"]);
+    // Integers too large for any MDP are out of range, and shown in exponent form (the
+    // message once printed all 301 digits of 1e300 and called it "not an integer").
+    let mut file = valid();
+    file["transitions"][2] = json!([0, 0, 1e300, 1.0]);
+    check_mdp(file, &["transition row 2: next state 1e300 is out of range (there are 3)"]);
+    let mut file = valid();
+    file["transitions"][2] = json!([0, 4294967296u64, 2, 1.0]);
+    check_mdp(file, &["transition row 2: action 4294967296 is out of range (there are 2)"]);
+    let mut file = valid();
+    file["transitions"][2] = json!([0, 1, 2, 1e300]);
+    check_mdp(file, &["probability 1e300 is not in [0, 1]"]);
+    check_mdp(with("initial", json!([1e300, 0.0, 0.0])), &["initial distribution sums to 1e300, expected 1"]);
+    check_mdp(with("discount", json!(1e300)), &["discount 1e300 is not in [0, 1)"]);
     check_mdp(with("states", json!(0)), &["at least one state"]);
     check_mdp(with("features", json!({"n_features": 0, "rows": [[], [], []]})), &["features.n_features is 0"]);
     check_mdp(with("features", json!([[], [], []])), &["features[0] is empty"]);
@@ -121,7 +134,7 @@ fn bad_indices() {
 
 #[test]
 fn bad_discounts() {
-    check_mdp(with("discount", json!(1.0)), &["discount 1 is not in [0, 1)"]);
+    check_mdp(with("discount", json!(1.0)), &["discount 1.0 is not in [0, 1)"]);
     check_mdp(with("discount", json!(1.5)), &["discount 1.5"]);
     check_mdp(with("discount", json!(-0.1)), &["discount -0.1"]);
 }

@@ -139,7 +139,10 @@ fn bad_sparse_features_are_named() {
     check_features(rows(json!([[], [], [], []])), &["features has 4 rows, expected 3 (one per state)"]);
     check_features(rows(json!([[], [[0.5, 1]], []])), &["feature index 0.5 of state 1 is not a non-negative integer"]);
     check_features(rows(json!([[], [], [[-1, 1]]])), &["feature index -1 of state 2 is not a non-negative integer"]);
-    check_features(rows(json!([[], [], [[1e20, 1]]])), &["of state 2 is out of range (there are 2 features)"]);
+    check_features(
+        rows(json!([[], [], [[1e20, 1]]])),
+        &["feature 1e20 of state 2 is out of range (there are 2 features)"],
+    );
     check_features(rows(json!([[[0, 1, 2]], [], []])), &["features.rows[0][0]"]);
     check_features(rows(json!([[], ["a"], []])), &["features.rows[1][0]"]);
     check_features(json!({"n_features": 2, "rows": [[], [], []], "extra": 1}), &["unknown field `extra`"]);

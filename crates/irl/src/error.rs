@@ -42,7 +42,7 @@ pub enum IrlError {
         iteration: Option<usize>,
     },
     /// A number that must be finite is NaN or infinite.
-    #[error("{what} entry {index} is {value}, expected a finite number")]
+    #[error("{what} entry {index} is {value:?}, expected a finite number")]
     NonFinite {
         /// Which vector.
         what: &'static str,
@@ -65,7 +65,7 @@ pub enum IrlError {
         limit: f64,
     },
     /// A weight that must be non-negative is negative.
-    #[error("{what} entry {index} is {value}, expected a non-negative number")]
+    #[error("{what} entry {index} is {value:?}, expected a non-negative number")]
     Negative {
         /// Which vector.
         what: &'static str,

@@ -25,7 +25,7 @@ pub enum MdpError {
         max: usize,
     },
     /// The discount factor is not in `[0, 1)`.
-    #[error("discount {0} is not in [0, 1)")]
+    #[error("discount {0:?} is not in [0, 1)")]
     Discount(f64),
     /// A transition names a state or an action that does not exist.
     #[error("transition {index}: {what} {value} is out of range (there are {bound})")]
@@ -41,7 +41,7 @@ pub enum MdpError {
     },
     /// A transition probability is NaN, infinite, negative or above one.
     #[error(
-        "transition {index} (state {state}, action {action}, next state {next_state}): probability {probability} is not in [0, 1]"
+        "transition {index} (state {state}, action {action}, next state {next_state}): probability {probability:?} is not in [0, 1]"
     )]
     Probability {
         /// Position of the transition in the input.
@@ -56,7 +56,7 @@ pub enum MdpError {
         probability: f64,
     },
     /// The probabilities of one `(state, action)` row do not sum to one.
-    #[error("transition row (state {state}, action {action}) sums to {sum}, expected 1")]
+    #[error("transition row (state {state}, action {action}) sums to {sum:?}, expected 1")]
     RowSum {
         /// Source state.
         state: usize,
@@ -74,7 +74,7 @@ pub enum MdpError {
         expected: usize,
     },
     /// An entry of a distribution is NaN, infinite or negative.
-    #[error("{what} entry {index} is {value}, expected a finite non-negative probability")]
+    #[error("{what} entry {index} is {value:?}, expected a finite non-negative probability")]
     DistributionEntry {
         /// Which distribution.
         what: &'static str,
@@ -84,7 +84,7 @@ pub enum MdpError {
         value: f64,
     },
     /// A distribution does not sum to one.
-    #[error("{what} sums to {sum}, expected 1")]
+    #[error("{what} sums to {sum:?}, expected 1")]
     DistributionSum {
         /// Which distribution.
         what: &'static str,
@@ -112,7 +112,7 @@ pub enum MdpError {
         expected: usize,
     },
     /// A feature value is NaN, infinite or outside `[0, 1]`.
-    #[error("feature {feature} of {row} is {value}, expected a value in [0, 1]")]
+    #[error("feature {feature} of {row} is {value:?}, expected a value in [0, 1]")]
     FeatureValue {
         /// `"state 3"` or `"state 3, action 1"`.
         row: String,
@@ -156,7 +156,7 @@ pub enum MdpError {
         max: usize,
     },
     /// A reward weight is NaN or infinite.
-    #[error("reward weight {index} is {value}, expected a finite number")]
+    #[error("reward weight {index} is {value:?}, expected a finite number")]
     Weight {
         /// Position of the weight.
         index: usize,
@@ -194,7 +194,7 @@ pub enum MdpError {
         expected: usize,
     },
     /// A vector that must be finite holds NaN or an infinity.
-    #[error("{what} entry {index} is {value}, expected a finite number")]
+    #[error("{what} entry {index} is {value:?}, expected a finite number")]
     NonFinite {
         /// What holds it.
         what: &'static str,

@@ -169,7 +169,7 @@ pub enum SolverError {
         why: &'static str,
     },
     /// A reward or a vector of values holds NaN or an infinity.
-    #[error("{what} entry {index} is {value}, expected a finite number")]
+    #[error("{what} entry {index} is {value:?}, expected a finite number")]
     NonFinite {
         /// `"reward"`, `"warm start"` or `"values"`.
         what: &'static str,
