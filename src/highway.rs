@@ -5,10 +5,12 @@
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use apprentice::format::{self, DemosJson, TrajectoryJson};
-use apprentice::output::{check_writable, write_atomically};
+use apprentice::output::{check_not_input, check_writable, keep_in_temp, write_atomically};
 use clap::{Args, Subcommand};
 use envs_highway::render::{self, Frame, glyph};
 use envs_highway::{Highway, HighwayConfig, HighwayMdp, Lane, StateSpace};
@@ -89,29 +91,51 @@ fn drive(args: &DriveArgs) -> Result<(), Failure> {
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= MAX_SECONDS) {
         return Err(input(format!("--seconds {} is invalid: expected a duration in (0, {MAX_SECONDS}]", args.seconds)));
     }
-    let ticks = ((args.seconds * config.hz).round() as usize).max(1);
+    let ticks = (args.seconds * config.hz).round() as usize;
+    if ticks == 0 {
+        return Err(input(format!(
+            "--seconds {} is shorter than one tick ({} s): expected at least {}",
+            args.seconds,
+            1.0 / config.hz,
+            0.5 / config.hz
+        )));
+    }
     check_writable(&args.out).map_err(input)?;
+    if let Some(script) = &args.script {
+        check_not_input(&args.out, "--out", script, "--script").map_err(input)?;
+    }
     let space = StateSpace::new(&config).map_err(internal)?;
     let mut sim = Highway::new(&config, args.seed).map_err(internal)?;
     let mut record = Record::default();
-    match &args.script {
+    let ended = match &args.script {
         Some(path) => {
             let script = read_script(path)?;
             for &action in script.iter().take(ticks) {
                 record.push(&space, &sim, action)?;
                 sim.step(action);
             }
+            Ended::Done
         }
         None => {
             if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
                 return Err(input("the drive needs a terminal (standard input and output); use --script FILE"));
             }
-            play(&space, &mut sim, ticks, &mut record)?;
+            play(&space, &mut sim, ticks, &mut record)?
         }
+    };
+    // The terminal may be gone (a hang-up): messages must not panic.
+    let say = |text: String| {
+        let _ = writeln!(std::io::stderr(), "{text}");
+    };
+    if let Ended::Signal(name) = ended {
+        say(format!("the drive was ended by {name}"));
     }
     if record.states.is_empty() {
-        eprintln!("the drive ended before it started; nothing written");
-        return Ok(());
+        say("the drive ended before it started; nothing written".to_owned());
+        return match ended {
+            Ended::Terminal(e) => Err(internal(format!("terminal: {e}"))),
+            _ => Ok(()),
+        };
     }
     let n = record.states.len();
     let collisions = record.features.iter().filter(|phi| phi[config.collision_feature()] > 0.5).count();
@@ -122,12 +146,21 @@ fn drive(args: &DriveArgs) -> Result<(), Failure> {
         trajectories: vec![TrajectoryJson { states: record.states, actions: Some(record.actions), extra }],
     };
     let bytes = serde_json::to_vec(&demos).map_err(internal)?;
-    write_atomically(&args.out, &bytes).map_err(|e| input(format!("{}: {e}", args.out.display())))?;
-    eprintln!(
+    if let Err(e) = write_atomically(&args.out, &bytes) {
+        // Checked before the drive, but the disk can fill or a directory change since:
+        // a drive is not lost for that.
+        let kept = keep_in_temp("drive.json", &bytes)
+            .map_or_else(|_| String::new(), |path| format!("; the drive is kept in {}", path.display()));
+        return Err(input(format!("{}: {e}{kept}", args.out.display())));
+    }
+    say(format!(
         "wrote a drive of {n} ticks ({:.1} s, {collisions} ticks in collision) to {}",
         n as f64 / config.hz,
         args.out.display()
-    );
+    ));
+    if let Ended::Terminal(e) = ended {
+        return Err(internal(format!("terminal: {e} (the drive so far is saved)")));
+    }
     Ok(())
 }
 
@@ -224,51 +257,120 @@ fn key(event: &crossterm::event::Event) -> Option<Key> {
     }
 }
 
+/// How an interactive drive ended.
+enum Ended {
+    /// All its ticks, a script's end, or a key that ends it.
+    Done,
+    /// A signal (SIGTERM, SIGHUP, SIGINT), taken as the end of the drive.
+    Signal(&'static str),
+    /// The terminal failed (it was closed, say); what was driven is still saved.
+    Terminal(std::io::Error),
+}
+
+/// The signals that end a drive as Esc does (with the terminal restored and the drive
+/// saved) instead of killing the process: what `kill` sends, a closed terminal's
+/// hang-up, and an interrupt from outside (Ctrl-C itself is a key in raw mode).
+#[cfg(unix)]
+const ENDING_SIGNALS: [(i32, &str); 3] = [
+    (signal_hook::consts::SIGTERM, "SIGTERM"),
+    (signal_hook::consts::SIGHUP, "SIGHUP"),
+    (signal_hook::consts::SIGINT, "SIGINT"),
+];
+
+/// One flag per signal of [`ENDING_SIGNALS`], set when it arrives.
+#[cfg(unix)]
+fn watch_signals() -> Result<Vec<(Arc<AtomicBool>, &'static str)>, Failure> {
+    ENDING_SIGNALS
+        .iter()
+        .map(|&(signal, name)| {
+            let flag = Arc::new(AtomicBool::new(false));
+            signal_hook::flag::register(signal, Arc::clone(&flag))
+                .map_err(|e| internal(format!("cannot watch {name}: {e}")))?;
+            Ok((flag, name))
+        })
+        .collect()
+}
+
+#[cfg(not(unix))]
+fn watch_signals() -> Result<Vec<(Arc<AtomicBool>, &'static str)>, Failure> {
+    Ok(Vec::new())
+}
+
 /// The game: waits for a key, then one tick every 0.1 s, drawing the road and taking
-/// the latest key as the action until the next one.
-fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record) -> Result<(), Failure> {
+/// the latest key as the action until the next one. It checks for an ending signal at
+/// least every 0.1 s.
+fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record) -> Result<Ended, Failure> {
     use crossterm::event;
-    let term = |e: std::io::Error| internal(format!("terminal: {e}"));
+    let signals = watch_signals()?;
+    let arrived =
+        || signals.iter().find(|(flag, _)| flag.load(Ordering::Relaxed)).map(|&(_, name)| Ended::Signal(name));
+    let tick = Duration::from_secs_f64(1.0 / sim.config().hz);
     let _screen = Screen::enter()?;
     let mut out = std::io::stdout();
     let mut action = sim.config().start_lane;
-    draw(&mut out, sim, action, record, ticks, "press 1-5, an arrow or space to start; Esc quits").map_err(term)?;
-    loop {
-        match key(&event::read().map_err(term)?) {
-            Some(Key::Quit) => return Ok(()),
-            Some(Key::Steer(lane)) => {
-                action = lane;
-                break;
-            }
-            Some(Key::Shift(d)) => {
-                action = shifted(action, d);
-                break;
-            }
-            Some(Key::Start) => break,
-            None => {}
+    // A terminal error ends the drive with what was recorded; any other is a failure.
+    enum Stop {
+        Terminal(std::io::Error),
+        Failed(Failure),
+    }
+    impl From<std::io::Error> for Stop {
+        fn from(e: std::io::Error) -> Self {
+            Stop::Terminal(e)
         }
     }
-    let tick = Duration::from_secs_f64(1.0 / sim.config().hz);
-    let start = Instant::now();
-    for t in 0..ticks {
-        draw(&mut out, sim, action, record, ticks, "Esc, q or Ctrl-C ends the drive (it is saved)").map_err(term)?;
-        let deadline = start + tick * (t as u32 + 1);
+    let outcome = (|| -> Result<Ended, Stop> {
+        draw(&mut out, sim, action, record, ticks, "press 1-5, an arrow or space to start; Esc quits")?;
         loop {
-            let now = Instant::now();
-            if now >= deadline || !event::poll(deadline - now).map_err(term)? {
-                break;
+            if let Some(ended) = arrived() {
+                return Ok(ended);
             }
-            match key(&event::read().map_err(term)?) {
-                Some(Key::Quit) => return Ok(()),
-                Some(Key::Steer(lane)) => action = lane,
-                Some(Key::Shift(d)) => action = shifted(action, d),
-                Some(Key::Start) | None => {}
+            if !event::poll(tick)? {
+                continue;
+            }
+            match key(&event::read()?) {
+                Some(Key::Quit) => return Ok(Ended::Done),
+                Some(Key::Steer(lane)) => {
+                    action = lane;
+                    break;
+                }
+                Some(Key::Shift(d)) => {
+                    action = shifted(action, d);
+                    break;
+                }
+                Some(Key::Start) => break,
+                None => {}
             }
         }
-        record.push(space, sim, action)?;
-        sim.step(action);
+        let start = Instant::now();
+        for t in 0..ticks {
+            if let Some(ended) = arrived() {
+                return Ok(ended);
+            }
+            draw(&mut out, sim, action, record, ticks, "Esc, q or Ctrl-C ends the drive (it is saved)")?;
+            let deadline = start + tick * (t as u32 + 1);
+            loop {
+                let now = Instant::now();
+                if now >= deadline || !event::poll(deadline - now)? {
+                    break;
+                }
+                match key(&event::read()?) {
+                    Some(Key::Quit) => return Ok(Ended::Done),
+                    Some(Key::Steer(lane)) => action = lane,
+                    Some(Key::Shift(d)) => action = shifted(action, d),
+                    Some(Key::Start) | None => {}
+                }
+            }
+            record.push(space, sim, action).map_err(Stop::Failed)?;
+            sim.step(action);
+        }
+        Ok(Ended::Done)
+    })();
+    match outcome {
+        Ok(ended) => Ok(ended),
+        Err(Stop::Failed(failure)) => Err(failure),
+        // A hang-up closes the terminal first: the signal, not the error, ended it.
+        Err(Stop::Terminal(e)) => Ok(arrived().unwrap_or(Ended::Terminal(e))),
     }
-    Ok(())
 }
 
 fn shifted(lane: Lane, by: i32) -> Lane {
@@ -339,11 +441,15 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     let config = HighwayConfig::default();
     let world = HighwayMdp::new(&config).map_err(internal)?;
     let (n_states, k) = (world.mdp().n_states(), config.n_features());
-    let trajectories = format::read_demos(&args.demo, n_states, Lane::ALL.len(), k)?;
-    check_recorded_features(&args.demo, &world)?;
+    if args.iterations == 0 {
+        return Err(input("--iterations must be at least 1"));
+    }
     if let Some(path) = &args.render {
         check_writable(path).map_err(input)?;
+        check_not_input(path, "--render", &args.demo, "--demo").map_err(input)?;
     }
+    let trajectories = format::read_demos(&args.demo, n_states, Lane::ALL.len(), k)?;
+    check_recorded_features(&args.demo, &world)?;
     let table = Table1Config { iterations: args.iterations, seed: args.seed, ..Table1Config::paper() };
     let quiet = args.json;
     let mut index = 0;
@@ -362,17 +468,6 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     let scaled = |v: &[f64]| Columns::of(&config, &v.iter().map(|x| scale * x).collect::<Vec<f64>>());
     let (expert, learned_mu, weights) =
         (scaled(&learned.mu_expert), scaled(&learned.mu_monte_carlo), Columns::of(&config, &learned.weights));
-    if let Some(path) = &args.render {
-        let mut frames = Vec::new();
-        table1::drive(&world, learned.shown_policy(), 300, args.seed, &mut |sim| frames.push(Frame::draw(sim, 6.0)))
-            .map_err(internal)?;
-        let mut bytes = Vec::new();
-        render::write_gif(&mut bytes, &frames, 10).map_err(internal)?;
-        write_atomically(path, &bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
-        if !quiet {
-            eprintln!("wrote an animation of the learned driver to {}", path.display());
-        }
-    }
     if args.json {
         /// The maps in Table 1's column order.
         #[derive(serde::Serialize)]
@@ -382,7 +477,8 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
             weights: Columns,
         }
         let out = serde_json::to_string(&Row { expert, learned: learned_mu, weights }).map_err(internal)?;
-        return print(format!("{out}\n").as_bytes());
+        print(format!("{out}\n").as_bytes())?;
+        return render_learned(args, &world, &learned);
     }
     let mut text = format!("{:<16}", "");
     table1::COLUMNS.iter().for_each(|c| text.push_str(&format!("{c:>14}")));
@@ -402,7 +498,25 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
         started.elapsed().as_secs_f64(),
         table.rollouts,
     ));
-    print(text.as_bytes())
+    print(text.as_bytes())?;
+    render_learned(args, &world, &learned)
+}
+
+/// `--render`: the animation of the learned driver, written after the results are
+/// printed, so that a failure to write it loses nothing else.
+fn render_learned(args: &LearnArgs, world: &HighwayMdp, learned: &table1::Learned) -> Result<(), Failure> {
+    if let Some(path) = &args.render {
+        let mut frames = Vec::new();
+        table1::drive(world, learned.shown_policy(), 300, args.seed, &mut |sim| frames.push(Frame::draw(sim, 6.0)))
+            .map_err(internal)?;
+        let mut bytes = Vec::new();
+        render::write_gif(&mut bytes, &frames, 10).map_err(internal)?;
+        write_atomically(path, &bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
+        if !args.json {
+            eprintln!("wrote an animation of the learned driver to {}", path.display());
+        }
+    }
+    Ok(())
 }
 
 /// A drive's recorded per-step features must be those of its states: a file recorded

@@ -188,14 +188,18 @@ fn main() -> ExitCode {
         Command::Learn(args) => learn(&args),
         Command::Highway(args) => highway::run(&args),
     };
+    // `eprintln!` panics if stderr is gone (a closed terminal); the exit code still tells.
+    let say = |message: &str| {
+        let _ = writeln!(std::io::stderr(), "error: {}", one_line(message));
+    };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure::Input(message)) => {
-            eprintln!("error: {}", one_line(&message));
+            say(&message);
             ExitCode::from(2)
         }
         Err(Failure::Internal(message)) => {
-            eprintln!("error: {}", one_line(&message));
+            say(&message);
             ExitCode::from(1)
         }
     }
@@ -347,6 +351,10 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
         return Err(input("--horizon must be at least 1"));
     }
     apprentice::output::check_writable(&args.out).map_err(input)?;
+    apprentice::output::check_not_input(&args.out, "--out", &args.mdp, "--mdp").map_err(input)?;
+    if let Some(weights) = &args.weights {
+        apprentice::output::check_not_input(&args.out, "--out", weights, "--weights").map_err(input)?;
+    }
     let file = format::read_mdp(&args.mdp)?;
     let horizon = args.horizon.unwrap_or_else(|| default_horizon(file.mdp.gamma()));
     match args.trajectories.checked_mul(horizon) {

@@ -28,54 +28,89 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
 ///   temporary file in a fresh private directory of the temp dir.
 /// - A directory is refused, with nothing written.
 pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), E> {
+    match resolve(path)? {
+        Destination::Into(target) => {
+            let (stem, extension) = parts(&target)?;
+            // Not in the special file's directory (`/dev`), nor under a guessable name in
+            // the shared temp dir, where a planted link would be followed.
+            let private = private_dir()?;
+            let tmp = private.join(format!("{stem}{extension}"));
+            let result = write(&tmp).and_then(|()| {
+                let mut into = std::fs::OpenOptions::new().append(true).open(&target)?;
+                io::copy(&mut std::fs::File::open(&tmp)?, &mut into)?;
+                into.flush()?;
+                Ok(())
+            });
+            let _ = std::fs::remove_dir_all(&private);
+            result
+        }
+        Destination::Over { target, existing } => {
+            let tmp = temporary_beside(&target)?;
+            let result = write(&tmp).and_then(|()| {
+                if let Some(meta) = &existing {
+                    std::fs::set_permissions(&tmp, meta.permissions())?;
+                }
+                std::fs::rename(&tmp, &target)?;
+                Ok(())
+            });
+            if result.is_err() {
+                let _ = std::fs::remove_file(&tmp);
+            }
+            result
+        }
+    }
+}
+
+/// Where [`write_through`] puts a file.
+enum Destination {
+    /// A special file or a descriptor, written into in append mode.
+    Into(PathBuf),
+    /// A regular file (`existing`, if there is one, with its metadata) or a new one,
+    /// replaced by a rename; `target` is the file itself, links followed.
+    Over { target: PathBuf, existing: Option<std::fs::Metadata> },
+}
+
+fn resolve(path: &Path) -> io::Result<Destination> {
+    let is_a_directory = || io::Error::new(io::ErrorKind::IsADirectory, "is a directory, expected a file name");
     if ends_with_separator(path) {
-        return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a directory, expected a file name").into());
+        let message = "names a directory (it ends with a separator), expected a file name";
+        return Err(io::Error::new(io::ErrorKind::IsADirectory, message));
     }
     let descriptor = through_descriptor(path);
     // The kernel follows the links for `metadata` and `canonicalize`; a dangling link
     // is followed by hand.
-    let (target, existing) = match std::fs::metadata(path) {
-        Ok(meta) if meta.is_file() && !descriptor => (std::fs::canonicalize(path)?, Some(meta)),
-        Ok(meta) => (path.to_owned(), Some(meta)),
-        Err(e) if e.kind() == io::ErrorKind::NotFound => (resolve_links(path)?, None),
-        Err(e) => return Err(e.into()),
-    };
-    if existing.as_ref().is_some_and(|meta| meta.is_dir()) {
-        return Err(io::Error::new(io::ErrorKind::IsADirectory, "is a directory, expected a file name").into());
+    match std::fs::metadata(path) {
+        Ok(meta) if meta.is_dir() => Err(is_a_directory()),
+        Ok(meta) if meta.is_file() && !descriptor => {
+            Ok(Destination::Over { target: std::fs::canonicalize(path)?, existing: Some(meta) })
+        }
+        Ok(_) => Ok(Destination::Into(path.to_owned())),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {
+            Ok(Destination::Over { target: resolve_links(path)?, existing: None })
+        }
+        Err(e) => Err(e),
     }
+}
+
+/// The file name's stem and its extension with the dot (`""` if none).
+fn parts(target: &Path) -> io::Result<(String, String)> {
     let name = target.file_name().ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "not a file name"))?;
-    let stem = target.file_stem().unwrap_or(name).to_string_lossy();
+    let stem = target.file_stem().unwrap_or(name).to_string_lossy().into_owned();
     let extension = target.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
-    if descriptor || existing.as_ref().is_some_and(|meta| !meta.is_file()) {
-        // Not in the special file's directory (`/dev`), nor under a guessable name in
-        // the shared temp dir, where a planted link would be followed.
-        let private = private_dir()?;
-        let tmp = private.join(format!("{stem}{extension}"));
-        let result = write(&tmp).and_then(|()| {
-            let mut into = std::fs::OpenOptions::new().append(true).open(&target)?;
-            io::copy(&mut std::fs::File::open(&tmp)?, &mut into)?;
-            into.flush()?;
-            Ok(())
-        });
-        let _ = std::fs::remove_dir_all(&private);
-        return result;
-    }
-    let dir = match target.parent() {
+    Ok((stem, extension))
+}
+
+/// The temporary file beside `target` that is renamed over it.
+fn temporary_beside(target: &Path) -> io::Result<PathBuf> {
+    let (stem, extension) = parts(target)?;
+    Ok(directory_of(target).join(format!(".{stem}.tmp-{}{extension}", std::process::id())))
+}
+
+fn directory_of(path: &Path) -> PathBuf {
+    match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
         _ => PathBuf::from("."),
-    };
-    let tmp = dir.join(format!(".{stem}.tmp-{}{extension}", std::process::id()));
-    let result = write(&tmp).and_then(|()| {
-        if let Some(meta) = &existing {
-            std::fs::set_permissions(&tmp, meta.permissions())?;
-        }
-        std::fs::rename(&tmp, &target)?;
-        Ok(())
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
     }
-    result
 }
 
 /// Whether `path`, or a link on the way from it, names an open file descriptor
@@ -123,17 +158,55 @@ fn private_dir() -> io::Result<PathBuf> {
 }
 
 /// Fails early, before the work (a two-minute drive, a plan), if `out` cannot be
-/// written: its directory must exist and it must not be a directory.
+/// written as [`write_through`] would write it: a special file or a descriptor must
+/// open for appending; for a regular file, new or not, the temporary file beside it
+/// must be creatable (it is created and removed again). Nothing else is touched.
 pub fn check_writable(out: &Path) -> Result<(), String> {
-    let dir = match out.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    if !dir.is_dir() {
-        return Err(format!("{}: directory {} does not exist", out.display(), dir.display()));
+    let fail = |e: io::Error| format!("{}: {e}", out.display());
+    match resolve(out).map_err(fail)? {
+        Destination::Into(target) => std::fs::OpenOptions::new().append(true).open(target).map(drop).map_err(fail),
+        Destination::Over { target, .. } => {
+            let dir = directory_of(&target);
+            if !dir.is_dir() {
+                return Err(format!("{}: directory {} does not exist", out.display(), dir.display()));
+            }
+            let tmp = temporary_beside(&target).map_err(fail)?;
+            std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(&tmp).map_err(fail)?;
+            std::fs::remove_file(&tmp).map_err(fail)
+        }
     }
-    if out.is_dir() || ends_with_separator(out) {
-        return Err(format!("{}: is a directory, expected a file name", out.display()));
+}
+
+/// Saves `bytes` as `name` in a new private directory of the temp dir (only this user
+/// can enter it) and returns the file's path: where a finished drive goes when its
+/// `--out` cannot be written at the end.
+pub fn keep_in_temp(name: &str, bytes: &[u8]) -> io::Result<PathBuf> {
+    let path = private_dir()?.join(name);
+    let mut file = std::fs::File::create(&path)?;
+    file.write_all(bytes)?;
+    file.sync_all()?;
+    Ok(path)
+}
+
+/// Fails if `out` is the file `input` (the same file through any path or link): the
+/// output would replace the input it was made from.
+pub fn check_not_input(out: &Path, out_flag: &str, input: &Path, input_flag: &str) -> Result<(), String> {
+    let (Ok(a), Ok(b)) = (std::fs::metadata(out), std::fs::metadata(input)) else { return Ok(()) };
+    #[cfg(unix)]
+    let same = {
+        use std::os::unix::fs::MetadataExt;
+        a.dev() == b.dev() && a.ino() == b.ino()
+    };
+    #[cfg(not(unix))]
+    let same = a.is_file()
+        && b.is_file()
+        && std::fs::canonicalize(out).ok().is_some_and(|p| std::fs::canonicalize(input).ok() == Some(p));
+    if same && a.is_file() {
+        return Err(format!(
+            "{out_flag} {} is the file given to {input_flag} ({}): writing it would destroy the input",
+            out.display(),
+            input.display()
+        ));
     }
     Ok(())
 }
@@ -182,6 +255,32 @@ mod tests {
             .unwrap()
             .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp-"));
         assert_eq!(leftovers.count(), 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn kept_files_are_private_and_checks_touch_nothing() {
+        use std::os::unix::fs::PermissionsExt;
+        let kept = keep_in_temp("drive.json", b"driven").unwrap();
+        assert_eq!(std::fs::read(&kept).unwrap(), b"driven");
+        let dir = kept.parent().unwrap();
+        assert_eq!(std::fs::metadata(dir).unwrap().permissions().mode() & 0o777, 0o700);
+        std::fs::remove_dir_all(dir).unwrap();
+        // The probe leaves the directory as it was, an existing file included.
+        let dir = std::env::temp_dir().join(format!("apprentice-output-probe-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("old.json"), "old").unwrap();
+        check_writable(&dir.join("old.json")).unwrap();
+        check_writable(&dir.join("new.json")).unwrap();
+        let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, ["old.json"]);
+        assert_eq!(std::fs::read_to_string(dir.join("old.json")).unwrap(), "old");
+        assert!(check_writable(&dir.join("old.json/x")).is_err());
+        assert!(check_writable(&dir).is_err());
+        assert!(check_not_input(&dir.join("old.json"), "--out", &dir.join("old.json"), "--in").is_err());
+        assert!(check_not_input(&dir.join("new.json"), "--out", &dir.join("old.json"), "--in").is_ok());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

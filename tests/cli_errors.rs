@@ -250,3 +250,15 @@ fn outputs_follow_links_and_write_into_devices() {
     names.sort();
     assert_eq!(names, ["grid.json", "link.json"], "no temporary file is left");
 }
+
+#[test]
+fn sample_never_replaces_its_input() {
+    let dir = scratch();
+    let mdp = write(dir.path(), "mdp.json", &valid().to_string());
+    let before = std::fs::read(&mdp).unwrap();
+    check_input_error(
+        &["sample", "--mdp", &mdp, "--trajectories", "2", "--out", &mdp],
+        &["--out", "is the file given to --mdp"],
+    );
+    assert_eq!(std::fs::read(&mdp).unwrap(), before);
+}

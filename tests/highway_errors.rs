@@ -69,3 +69,52 @@ fn bad_demonstrations() {
     let short = write(d, "short.json", &file.to_string());
     learn(&short, &["short.json", "step 1", "expected 15"]);
 }
+
+#[test]
+fn outputs_are_checked_before_the_work_and_never_replace_an_input() {
+    let dir = scratch();
+    let d = dir.path();
+    let script = write(d, "script.txt", "right right\n");
+    // `--out` is the script: refused, and the script is as it was.
+    check_input_error(
+        &["highway", "drive", "--out", &script, "--script", &script],
+        &["--out", "is the file given to --script", "destroy the input"],
+    );
+    assert_eq!(std::fs::read_to_string(&script).unwrap(), "right right\n");
+    // Through a link too.
+    #[cfg(unix)]
+    {
+        let link = d.join("link.txt");
+        std::os::unix::fs::symlink(&script, &link).unwrap();
+        check_input_error(
+            &["highway", "drive", "--out", link.to_str().unwrap(), "--script", &script],
+            &["is the file given to --script"],
+        );
+        // A dangling link into a directory that does not exist: refused before the drive.
+        let dangling = d.join("dangling.json");
+        std::os::unix::fs::symlink("/nonexistent/dir/zz.json", &dangling).unwrap();
+        check_input_error(
+            &["highway", "drive", "--out", dangling.to_str().unwrap(), "--script", &script],
+            &["dangling.json", "/nonexistent/dir", "does not exist"],
+        );
+    }
+    // A path under a regular file cannot be created: refused before the drive.
+    check_input_error(
+        &["highway", "drive", "--out", &format!("{script}/demo.json"), "--script", &script],
+        &["script.txt/demo.json"],
+    );
+    // Shorter than one tick.
+    check_drive(d, &["--script", &script, "--seconds", "0.04"], &["--seconds 0.04", "shorter than one tick"]);
+
+    let out = d.join("demo.json");
+    run_ok(&["highway", "drive", "--out", out.to_str().unwrap(), "--script", &script]);
+    let demo = std::fs::read(&out).unwrap();
+    let path = out.to_str().unwrap();
+    check_input_error(
+        &["highway", "learn", "--demo", path, "--render", path],
+        &["--render", "is the file given to --demo"],
+    );
+    check_input_error(&["highway", "learn", "--demo", path, "--iterations", "0"], &["--iterations", "at least 1"]);
+    check_input_error(&["highway", "learn", "--demo", path, "--render", &format!("{script}/x.gif")], &["x.gif"]);
+    assert_eq!(std::fs::read(&out).unwrap(), demo);
+}

@@ -148,3 +148,41 @@ fn a_drive_runs_to_its_end_or_until_escape() {
     let shown = game.finish();
     assert!(shown.contains("nothing written") && !out.exists(), "{shown}");
 }
+
+/// The pid of the one `apprentice` process under `script`'s.
+fn apprentice_pid(script: u32) -> u32 {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let children = std::fs::read_to_string(format!("/proc/{script}/task/{script}/children")).unwrap_or_default();
+        if let Some(pid) = children.split_whitespace().filter_map(|p| p.parse::<u32>().ok()).find(|pid| {
+            std::fs::read_to_string(format!("/proc/{pid}/comm")).is_ok_and(|name| name.trim() == "apprentice")
+        }) {
+            return pid;
+        }
+        assert!(Instant::now() < deadline, "no apprentice process under script ({script})");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sigterm_ends_the_drive_restores_the_terminal_and_saves_the_drive() {
+    let dir = tempfile::tempdir().unwrap();
+    for (signal, name) in [("-TERM", "SIGTERM"), ("-HUP", "SIGHUP")] {
+        let out = dir.path().join(format!("{name}.json"));
+        let mut game = Game::start(&out, &["--seconds", "60"]);
+        let pid = apprentice_pid(game.child.id());
+        game.wait_for("press 1-5");
+        game.press(b"4");
+        game.wait_for("steering to: right");
+        std::thread::sleep(Duration::from_millis(400));
+        let status = Command::new("kill").args([signal, &pid.to_string()]).status().unwrap();
+        assert!(status.success());
+        let shown = game.finish();
+        assert!(shown.contains(&format!("the drive was ended by {name}")), "{shown}");
+        // The alternate screen is left (and the cursor shown) before the last words.
+        let left = shown.rfind("\x1b[?1049l").expect("the alternate screen is left");
+        assert!(shown[left..].contains("wrote a drive of"), "{shown}");
+        let actions = actions(&out);
+        assert!(!actions.is_empty() && actions.len() < 300 && actions.iter().all(|&a| a == 3), "{actions:?}");
+    }
+}
