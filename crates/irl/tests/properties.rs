@@ -3,17 +3,19 @@
 //! are in docs/verification.md).
 //!
 //! - `theorem1`: both methods, every iteration under the proof's bound (Eq. 17), and
-//!   the number of planner calls under the proof's explicit form of Eq. 14.
+//!   (where it is below the cap) the number of planner calls under the proof's
+//!   explicit form of Eq. 14.
 //! - `lemma3`: each step shrinks the distance by at least the factor of Eq. 16 (and
 //!   by the sharper intermediate inequality of its proof), and the projection
 //!   coefficient lies in `[0, 1]`, when `mu_E` is attainable.
 //! - `eq13`: after termination, for `||w||_2 <= 1` some returned policy has
-//!   `w . mu^(i) >= w . mu_E - epsilon`, and the output mixture is within `epsilon`
-//!   (Eq. 6-9).
+//!   `w . mu^(i) >= w . mu_E - epsilon` (Eq. 13).
 //! - `theorem2`: with `m >= 2k / (epsilon (1 - gamma))^2 log(2k / delta)` trajectories,
 //!   `||mu_E - mu_hat_E||_inf <= epsilon / (2 sqrt k)` in at least a `1 - delta` share
 //!   of repeated trials (a binomial test), and the end-to-end guarantee (Eq. 15, 20).
-//! - `caratheodory`: the reduction keeps the point on at most `k + 1` points.
+//! - `caratheodory`: the reduction keeps the point on at most `k + 1` points, and the
+//!   output mixture of a run is the hull's closest point to `mu_E`, within `epsilon`
+//!   after convergence (Eq. 6-9, footnote 6).
 //! - `degradation`: with `R* = w* . phi + residual`, the loss against the expert is at
 //!   most `|w* . (mu - mu_E)| + 2 ||residual||_inf / (1 - gamma)` (end of Sec. 4).
 //!
@@ -427,8 +429,8 @@ fn check_eq13(p: &Problem, ws: &[Vec<f64>]) -> Result<(), TestCaseError> {
 const TRIALS: usize = 20;
 /// Trials per case (the first ones) that also run the learning loop end to end.
 const END_TO_END_TRIALS: usize = 2;
-/// False-alarm probability of each case's binomial test: with at most 1000 cases, a
-/// correct implementation fails a run with probability at most 1e-3.
+/// False-alarm probability of each case's binomial test: over the 4000 cases of `cargo
+/// xtask prop`, a correct implementation fails a run with probability at most 4e-3.
 const BINOMIAL_ALPHA: f64 = 1e-6;
 
 /// `P(Bin(n, p) >= f)`.
@@ -477,7 +479,9 @@ fn check_theorem2(p: &Problem, delta: f64, relative: f64, ws: &[Vec<f64>]) -> Re
                 prop_assert!(outcome.termination != Termination::MaxIterations, "{:?}: did not terminate", method);
                 let learned = outcome.mixture().unwrap();
                 let mu_mix = learned.mixture.feature_expectations(&b.mdp, &b.features).unwrap();
-                let slack = slack(method, gamma) + truncation;
+                // The truncation bias is per entry (the inf-norm): sqrt(k) of it in the
+                // 2-norm, once on the way to mu_hat_E and once back.
+                let slack = slack(method, gamma) + 2.0 * (b.k as f64).sqrt() * truncation;
                 let distance = norm(&diff(&mu_mix, &b.mu_expert));
                 prop_assert!(
                     distance <= epsilon + slack,
@@ -605,6 +609,25 @@ fn check_output_mixture(p: &Problem) -> Result<(), TestCaseError> {
             learned.distance,
             closest.distance
         );
+        // Independently of the QP: the point is the hull's closest to mu_E exactly when
+        // no returned mu^(j) lies beyond the plane through it normal to mu_E - point,
+        // `(mu^(j) - point) . (mu_E - point) <= 0` (the optimality condition of a
+        // projection onto a convex set). A point merely in the hull and closer than the
+        // method's own (such as mu_bar) fails it. Slack: the QP's accuracy times the
+        // diameter.
+        let to_expert = diff(&b.mu_expert, &learned.point);
+        let optimality = qp * diameter(b.k, b.gamma);
+        for (j, mu) in distinct.iter().enumerate() {
+            let beyond = dot(&diff(mu, &learned.point), &to_expert);
+            prop_assert!(
+                beyond <= optimality,
+                "{:?}: mu^({}) is {} beyond the plane at the mixture's point (allowed {})",
+                method,
+                j,
+                beyond,
+                optimality
+            );
+        }
         prop_assert!(
             learned.distance <= outcome.final_t() + slack,
             "{:?}: mixture farther than the method's point",
@@ -694,8 +717,13 @@ fn check_degradation(p: &Problem, w_star: &[f64], residual: &[f64]) -> Result<()
 
 proptest! {
     #![proptest_config(testing::config(THEOREM1_CASES))]
+    /// Half the cases have `epsilon` of `10^-1.25` to `10^-0.8` diameters, where Eq. 14's
+    /// count (149 to 1,824 calls, whatever `k` and `gamma`) is below `ITERATION_CAP`, so
+    /// that a run still above `epsilon` after that many calls fails; the other half
+    /// small epsilons, where the count is out of reach (6,912 calls and up) and only
+    /// Eq. 17 and the termination are checked.
     #[test]
-    fn theorem1(p in problem(-4.0..=-1.5)) {
+    fn theorem1(p in prop_oneof![problem(-1.25..=-0.8), problem(-4.0..=-1.5)]) {
         check_theorem1(&p)?;
     }
 }
@@ -756,6 +784,12 @@ fn the_bounds_match_hand_computed_values() {
     // ln(4) / ln(sqrt(4.25 / 4)) = 45.7...: 46 calls.
     assert_eq!(eq14_calls(4, 0.5, 1.0), 46);
     assert_eq!(eq14_calls(4, 0.5, 5.0), 0, "epsilon above the diameter: no call needed");
+    // With epsilon = 10^e diameters the count depends on e alone: theorem1's two ranges.
+    for (k, gamma) in [(1, 0.0), (4, 0.5), (12, 0.95)] {
+        let at = |e: f64| eq14_calls(k, gamma, 10f64.powf(e) * diameter(k, gamma));
+        assert_eq!((at(-0.8), at(-1.25), at(-1.5)), (149, 1824, 6912), "k {k} gamma {gamma}");
+        assert!(at(-1.25) < ITERATION_CAP && at(-1.5) > ITERATION_CAP);
+    }
     assert!((eq16_factor(4, 0.5, 2.0) - 4.0 / 17f64.sqrt()).abs() < 1e-15);
     // P(Bin(3, 1/2) >= 2) = 1/2, P(Bin(20, 0.1) >= 0) = 1.
     assert!((binomial_tail(3, 0.5, 2) - 0.5).abs() < 1e-12);

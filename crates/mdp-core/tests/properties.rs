@@ -17,8 +17,9 @@ use rand::rngs::StdRng;
 const MIXTURE_CASES: u32 = 64;
 /// Trajectories per Monte Carlo estimate.
 const TRAJECTORIES: usize = 2000;
-/// False-alarm probability of each case's Hoeffding checks (union over features and
-/// components): at most `1e-9`, so at most `1e-6` over a thousand cases.
+/// False-alarm probability of each of a case's two Hoeffding checks (each a union over
+/// features, or over components): at most `2e-9` per case, so at most `8e-6` over the
+/// 4000 cases of `cargo xtask prop`.
 const ALPHA: f64 = 1e-9;
 /// Round-off allowed between two exact computations of `mu`, relative to `1 / (1 - gamma)`.
 const ROUND_OFF: f64 = 1e-10;
