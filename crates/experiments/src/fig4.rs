@@ -58,22 +58,29 @@ pub struct Fig4Config {
     pub seed: u64,
 }
 
-/// `ceil(log_gamma 0.01)`: footnote 4's horizon for a truncation error of at most 0.01
-/// in `(1 - gamma) mu`; 459 at `gamma = 0.99`.
-pub fn default_horizon(gamma: f64) -> usize {
-    mdp_core::epsilon_horizon(gamma, 0.01 / (1.0 - gamma)).expect("a discount in (0, 1)")
+/// Footnote 4's horizon `H_epsilon` for the loop's own `epsilon = scaled_epsilon / (1 -
+/// gamma)`: `ceil(log_gamma scaled_epsilon)`, a truncation error of at most
+/// `scaled_epsilon` in `(1 - gamma) mu`; 688 at `gamma = 0.99` and `1e-3`.
+///
+/// A shorter horizon would put the stopping rule out of reach: with indicator features
+/// every `(1 - gamma) mu(pi)` sums to 1, and truncated trajectories give a `(1 - gamma)
+/// mu_hat_E` that sums to `1 - gamma^H`, at a distance of at least `gamma^H / sqrt(k)`
+/// from every policy's (0.00124 with 64 features at `H = 459`, above `1e-3`).
+pub fn default_horizon(gamma: f64, scaled_epsilon: f64) -> usize {
+    mdp_core::epsilon_horizon(gamma, scaled_epsilon / (1.0 - gamma)).expect("a discount in (0, 1)")
 }
 
 impl Fig4Config {
     /// The paper's scale: 128x128, 20 instances, m from 1 to 1000 (3 decades).
     pub fn paper() -> Self {
+        let scaled_epsilon = 1e-3;
         Self {
             size: 128,
             macrocell: 16,
             instances: 20,
             m_values: vec![1, 2, 5, 10, 20, 50, 100, 200, 500, 1000],
-            horizon: default_horizon(0.99),
-            scaled_epsilon: 1e-3,
+            horizon: default_horizon(0.99, scaled_epsilon),
+            scaled_epsilon,
             iterations: 30,
             seed: 2004,
         }
@@ -86,8 +93,8 @@ impl Fig4Config {
             macrocell: 8,
             instances: 3,
             m_values: vec![1, 10, 100],
-            horizon: default_horizon(0.99),
-            scaled_epsilon: 1e-3,
+            horizon: Self::paper().horizon,
+            scaled_epsilon: Self::paper().scaled_epsilon,
             iterations: 10,
             seed: 2004,
         }
@@ -250,6 +257,22 @@ pub fn summarize(config: &Fig4Config, runs: &[Fig4Run]) -> Vec<Fig4Row> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_horizon_keeps_the_stopping_rule_within_reach() {
+        for config in [Fig4Config::paper(), Fig4Config::quick()] {
+            let (h, epsilon) = (config.horizon, config.scaled_epsilon);
+            assert_eq!(h, default_horizon(0.99, epsilon));
+            // Footnote 4: the smallest H with gamma^H <= epsilon (1 - gamma) / (1 - gamma).
+            assert!(0.99f64.powi(h as i32) <= epsilon && 0.99f64.powi(h as i32 - 1) > epsilon, "{h}");
+            // The floor on the distance from mu_hat_E to every mu(pi) (indicator features).
+            let k = ((config.size / config.macrocell) as f64).powi(2);
+            assert!(0.99f64.powi(h as i32) / k.sqrt() < epsilon);
+        }
+        assert_eq!(default_horizon(0.99, 1e-3), 688);
+        // The horizon used before: its floor, 0.00124, was above the rule's 1e-3.
+        assert!(0.99f64.powi(459) / 8.0 > 1e-3);
+    }
 
     #[test]
     fn a_small_instance_ranks_the_methods_sensibly() {

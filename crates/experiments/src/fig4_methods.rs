@@ -283,7 +283,7 @@ mod tests {
                 macrocell: 4,
                 instances: 1,
                 m_values: vec![1, 50],
-                horizon: crate::fig4::default_horizon(0.99),
+                horizon: crate::fig4::default_horizon(0.99, 1e-3),
                 scaled_epsilon: 1e-3,
                 iterations: 15,
                 seed: 3,
