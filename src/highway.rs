@@ -32,8 +32,8 @@ enum HighwayCommand {
     /// offroad-right; Left/Right arrows (or a/d) one lane left or right; Esc, q or
     /// Ctrl-C end the drive early (what was driven is saved).
     Drive(DriveArgs),
-    /// Learn from a recorded drive (30 iterations of the projection method) and print
-    /// its Table 1 row.
+    /// Learn from a recorded drive (the projection method, --iterations planner calls)
+    /// and print its Table 1 row.
     Learn(LearnArgs),
 }
 
@@ -301,6 +301,17 @@ fn watch_signals() -> Result<Vec<(Arc<AtomicBool>, &'static str)>, Failure> {
 /// least every 0.1 s.
 fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record) -> Result<Ended, Failure> {
     use crossterm::event;
+    // A terminal too small for the frame garbles it: refuse (0 x 0 is a size unknown).
+    let (cols, rows) = frame_size(sim, ticks);
+    if let Ok((have_cols, have_rows)) = crossterm::terminal::size()
+        && (have_cols, have_rows) != (0, 0)
+        && ((have_cols as usize) < cols || (have_rows as usize) < rows)
+    {
+        return Err(input(format!(
+            "the terminal has {have_cols} columns and {have_rows} lines; the drive needs {cols} x {rows}: \
+             enlarge it, or use --script FILE"
+        )));
+    }
     let signals = watch_signals()?;
     let arrived =
         || signals.iter().find(|(flag, _)| flag.load(Ordering::Relaxed)).map(|&(_, name)| Ended::Signal(name));
@@ -319,7 +330,7 @@ fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record
         }
     }
     let outcome = (|| -> Result<Ended, Stop> {
-        draw(&mut out, sim, action, record, ticks, "press 1-5, an arrow or space to start; Esc quits")?;
+        draw(&mut out, sim, action, record, ticks, HINTS[0])?;
         loop {
             if let Some(ended) = arrived() {
                 return Ok(ended);
@@ -346,7 +357,7 @@ fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record
             if let Some(ended) = arrived() {
                 return Ok(ended);
             }
-            draw(&mut out, sim, action, record, ticks, "Esc, q or Ctrl-C ends the drive (it is saved)")?;
+            draw(&mut out, sim, action, record, ticks, HINTS[1])?;
             let deadline = start + tick * (t as u32 + 1);
             loop {
                 let now = Instant::now();
@@ -377,6 +388,47 @@ fn shifted(lane: Lane, by: i32) -> Lane {
     Lane::from_index((lane.index() as i32 + by).clamp(0, 4) as usize).expect("in range")
 }
 
+/// The text beside the road: the keys and the tally so far.
+fn side_panel(action: Lane, done: usize, collisions: usize, ticks: usize) -> [String; 14] {
+    [
+        "apprentice highway drive".to_owned(),
+        String::new(),
+        "keys".to_owned(),
+        "  1  offroad-left".to_owned(),
+        "  2  left lane".to_owned(),
+        "  3  middle lane".to_owned(),
+        "  4  right lane".to_owned(),
+        "  5  offroad-right".to_owned(),
+        "  <- ->  (a d)  one lane over".to_owned(),
+        "  Esc q Ctrl-C  end".to_owned(),
+        String::new(),
+        format!("steering to: {}", action.action_name()),
+        format!("tick {done} of {ticks}"),
+        format!("collisions: {collisions} ticks"),
+    ]
+}
+
+/// The hints under the road, before and during the drive.
+const HINTS: [&str; 2] =
+    ["press 1-5, an arrow or space to start; Esc quits", "Esc, q or Ctrl-C ends the drive (it is saved)"];
+
+/// Columns and lines that [`draw`] needs for a drive of `ticks` ticks, at its widest.
+fn frame_size(sim: &Highway, ticks: usize) -> (usize, usize) {
+    let lines = render::text(sim);
+    let widest =
+        Lane::ALL.iter().map(|&lane| side_panel(lane, ticks, ticks, ticks)).fold(vec![0; 14], |mut w, side| {
+            w.iter_mut().zip(&side).for_each(|(w, s)| *w = (*w).max(s.chars().count()));
+            w
+        });
+    let road = lines
+        .iter()
+        .enumerate()
+        .map(|(row, line)| line.chars().count() + widest.get(row).map_or(0, |w| if *w > 0 { 3 + w } else { 0 }));
+    let below = [render::status(sim).chars().count(), HINTS[0].len(), HINTS[1].len()];
+    let cols = road.chain(below).max().unwrap_or(0);
+    (cols, lines.len() + 2)
+}
+
 /// One frame: the road, then the status, the keys and the tally so far.
 fn draw(
     out: &mut impl Write,
@@ -390,25 +442,8 @@ fn draw(
     use crossterm::{cursor::MoveTo, queue, terminal};
     queue!(out, MoveTo(0, 0), terminal::Clear(terminal::ClearType::All))?;
     let lines = render::text(sim);
-    let side = [
-        "apprentice highway drive".to_owned(),
-        String::new(),
-        "keys".to_owned(),
-        "  1  offroad-left".to_owned(),
-        "  2  left lane".to_owned(),
-        "  3  middle lane".to_owned(),
-        "  4  right lane".to_owned(),
-        "  5  offroad-right".to_owned(),
-        "  <- ->  (a d)  one lane over".to_owned(),
-        "  Esc q Ctrl-C  end".to_owned(),
-        String::new(),
-        format!("steering to: {}", action.action_name()),
-        format!("tick {} of {ticks}", record.states.len()),
-        format!(
-            "collisions: {} ticks",
-            record.features.iter().filter(|phi| phi[sim.config().collision_feature()] > 0.5).count()
-        ),
-    ];
+    let collisions = record.features.iter().filter(|phi| phi[sim.config().collision_feature()] > 0.5).count();
+    let side = side_panel(action, record.states.len(), collisions, ticks);
     for (row, line) in lines.iter().enumerate() {
         queue!(out, MoveTo(0, row as u16))?;
         let mut current = None;
@@ -485,7 +520,8 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     text.push('\n');
     for (name, row) in [("demonstration", expert), ("learned", learned_mu), ("weights", weights)] {
         text.push_str(&format!("{name:<16}"));
-        row.values().iter().for_each(|v| text.push_str(&format!("{v:>14.4}")));
+        // A value that rounds to zero prints as 0.0000, not -0.0000.
+        row.values().iter().for_each(|&v| text.push_str(&format!("{:>14.4}", if v.abs() < 5e-5 { 0.0 } else { v })));
         text.push('\n');
     }
     if learned.weights.iter().all(|&w| w == 0.0) {

@@ -186,3 +186,25 @@ fn sigterm_ends_the_drive_restores_the_terminal_and_saves_the_drive() {
         assert!(!actions.is_empty() && actions.len() < 300 && actions.iter().all(|&a| a == 3), "{actions:?}");
     }
 }
+
+#[test]
+fn a_terminal_too_small_for_the_frame_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("small.json");
+    let command = format!(
+        "stty rows 10 cols 30; {} highway drive --out {}",
+        env!("CARGO_BIN_EXE_apprentice"),
+        out.to_str().unwrap()
+    );
+    assert!(!command.contains('\''), "paths must not need quoting: {command}");
+    let output = Command::new("script")
+        .args(["-q", "-e", "-c", &command, "/dev/null"])
+        .env("TERM", "xterm-256color")
+        .stdin(Stdio::null())
+        .output()
+        .expect("`script` (util-linux) runs");
+    let shown = String::from_utf8_lossy(&output.stdout);
+    assert_eq!(output.status.code(), Some(2), "{shown}");
+    assert!(shown.contains("the terminal has 30 columns and 10 lines; the drive needs 62 x 24"), "{shown}");
+    assert!(!out.exists());
+}
