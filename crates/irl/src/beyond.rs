@@ -84,7 +84,7 @@ pub struct GameValue {
 
 /// What [`lpal`](crate::lpal), [`mwal`](crate::mwal) and [`maxent`](crate::maxent)
 /// return: policies, their mixture and the history, like [`Outcome`](crate::Outcome).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct BeyondOutcome {
     /// The method that ran.
     pub method: BeyondMethod,

@@ -84,7 +84,7 @@ pub enum Termination {
 }
 
 /// One policy of the run and what the method knew after adding it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Iteration {
     /// The distance the method holds once this policy is included, the paper's
     /// `t^(i+1)` for entry `i`: projection, `||mu_E - mu_bar^(i)||_2` (Sec. 3.1);
@@ -106,7 +106,7 @@ pub struct Iteration {
 }
 
 /// What [`apprenticeship`] returns.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
     /// The method that ran.
     pub method: Method,
@@ -127,7 +127,7 @@ pub struct Outcome {
 }
 
 /// The output mixture policy (end of Sec. 3 and footnote 6).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct LearnedMixture {
     /// The components with non-zero weight, at most `k + 1` of them.
     pub mixture: Mixture,

@@ -82,7 +82,7 @@ impl LpalConfig {
 }
 
 /// The LP's solution in detail, as [`lpal_solution`] returns it.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct LpalSolution {
     /// `x(s, a)`, the discounted state-action visitation (row `s * n_actions + a`),
     /// unscaled: `sum_a x(s, a) - gamma sum_{s', a'} P(s | s', a') x(s', a') = D(s)`,

@@ -117,7 +117,7 @@ fn check_soft_tolerance(value: f64) -> Result<()> {
 }
 
 /// The solution of the soft Bellman equation for one reward.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SoftPlan {
     /// `V`, the soft values of [`SoftPlan::policy`] (entropy-augmented reward): exact
     /// below 4096 states, within `0.1 tolerance (max |R| + ln |A|) / (1 - gamma)` of

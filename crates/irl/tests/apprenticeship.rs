@@ -231,8 +231,9 @@ fn iteration_limits_seeds_and_epsilon_zero() {
         apprenticeship(&mdp, &features, &mu_e, &planner, &config).unwrap()
     };
     let (a, b, c) = (run(1), run(1), run(2));
-    assert_eq!(a.iterations.len(), b.iterations.len());
-    assert!(a.iterations.iter().zip(&b.iterations).all(|(x, y)| x.policy == y.policy));
+    // Every t, w, mu and policy, and the mixture built from them.
+    assert_eq!(a, b);
+    assert_eq!(a.mixture().unwrap(), b.mixture().unwrap());
     assert_ne!(a.iterations[0].policy, c.iterations[0].policy);
     assert!(a.iterations[0].policy.as_deterministic().is_some());
 }

@@ -344,7 +344,7 @@ struct Stage<'m> {
 }
 
 /// An answer of [`IterativeEvaluator`] with its certificate.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Certified {
     /// The visitation `d` or the values `v`.
     pub solution: Vec<f64>,

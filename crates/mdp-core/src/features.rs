@@ -65,6 +65,25 @@ pub struct Features {
     storage: Storage,
 }
 
+/// The same map: the same kind, sizes and values, whichever the storage (a dense map
+/// equals its sparse copy).
+impl PartialEq for Features {
+    fn eq(&self, other: &Self) -> bool {
+        if (self.kind, self.n_states, self.n_features) != (other.kind, other.n_states, other.n_features) {
+            return false;
+        }
+        let n_actions = match self.kind {
+            FeatureKind::State => 1,
+            FeatureKind::StateAction { n_actions } => n_actions,
+        };
+        match (&self.storage, &other.storage) {
+            (Storage::Dense(a), Storage::Dense(b)) => a == b,
+            _ => (0..self.n_states)
+                .all(|s| (0..n_actions).all(|a| self.row(s, a).to_dense() == other.row(s, a).to_dense())),
+        }
+    }
+}
+
 impl Features {
     /// State features from a row-major `n_states x n_features` array (dense storage).
     pub fn state(n_states: usize, n_features: usize, values: Vec<f64>) -> Result<Self> {
@@ -564,7 +583,14 @@ mod tests {
             }
         }
         assert_eq!(dense.reward(w).unwrap(), sparse.reward(w).unwrap());
+        // Equality is of the map, not of its storage.
+        assert_eq!(dense, sparse);
+        assert_eq!(*dense, dense.clone());
         let (ds, ps) = (dense.select(columns).unwrap(), sparse.select(columns).unwrap());
+        assert_eq!(ds, ps);
+        if dense.n_features() > 1 {
+            assert_ne!(dense.select(&[0]).unwrap(), *sparse, "other sizes");
+        }
         assert!(ps.is_sparse());
         let selected: Vec<f64> = columns.iter().map(|&c| w[c]).collect();
         assert_eq!(ds.reward(&selected).unwrap(), ps.reward(&selected).unwrap());
@@ -593,6 +619,19 @@ mod tests {
         let w: Vec<f64> = (0..k).map(|j| ((j * 37 % 11) as f64 - 5.0) / 3.0).collect();
         let (dense, sparse) = both(FeatureKind::State, n, k, &values);
         check_same(&dense, &sparse, &w, &[5, 3, 60]);
+    }
+
+    #[test]
+    fn maps_with_one_value_changed_differ() {
+        let (dense, sparse) = both(FeatureKind::State, 2, 2, &[0.0, 0.5, 1.0, 0.0]);
+        let (other_dense, other_sparse) = both(FeatureKind::State, 2, 2, &[0.0, 0.5, 1.0, 0.25]);
+        assert_ne!(dense, other_dense);
+        assert_ne!(sparse, other_sparse);
+        assert_ne!(dense, other_sparse);
+        assert_ne!(
+            Features::state(1, 4, vec![0.0; 4]).unwrap(),
+            Features::state_action(1, 1, 4, vec![0.0; 4]).unwrap()
+        );
     }
 
     #[test]

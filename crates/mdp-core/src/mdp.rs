@@ -62,7 +62,7 @@ impl<'a> SuccessorBlock<'a> {
 /// probabilities. A Bellman backup of a state then reads the successor values once and
 /// computes every action's expectation from the same cache lines; in a gridworld, where
 /// all four actions reach the same five cells, no zero is stored.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TabularMdp {
     n_states: usize,
     n_actions: usize,
@@ -82,6 +82,13 @@ pub struct TabularMdp {
 /// MDP shares them.
 #[derive(Clone, Default)]
 struct HierarchyCache([std::sync::OnceLock<std::sync::Arc<Hierarchy>>; 2]);
+
+/// A cache is not part of the MDP's value: two MDPs are equal whatever they built.
+impl PartialEq for HierarchyCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
 
 impl std::fmt::Debug for HierarchyCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -383,6 +390,18 @@ mod tests {
             sort_entries(&mut entries);
             assert_eq!(entries, expected);
         }
+    }
+
+    #[test]
+    fn equality_is_of_the_mdp_not_of_its_caches() {
+        let mdp = TabularMdp::new(2, 1, 0.9, vec![1.0, 0.0], vec![t(0, 0, 1, 1.0), t(1, 0, 0, 1.0)]).unwrap();
+        let copy = mdp.clone();
+        let _ = mdp.hierarchy(false);
+        assert_eq!(mdp, copy);
+        let other = TabularMdp::new(2, 1, 0.8, vec![1.0, 0.0], vec![t(0, 0, 1, 1.0), t(1, 0, 0, 1.0)]).unwrap();
+        assert_ne!(mdp, other);
+        let other = TabularMdp::new(2, 1, 0.9, vec![1.0, 0.0], vec![t(0, 0, 0, 1.0), t(1, 0, 0, 1.0)]).unwrap();
+        assert_ne!(mdp, other);
     }
 
     #[test]

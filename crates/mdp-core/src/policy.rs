@@ -125,7 +125,7 @@ impl Policy {
 /// The mixture policy of Sec. 2: policy `i` is picked with probability `lambda_i` once,
 /// at the start of a trajectory, and followed for the whole trajectory. Its feature
 /// expectations are `sum_i lambda_i mu(pi_i)`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Mixture {
     policies: Vec<Policy>,
     weights: Vec<f64>,

@@ -208,7 +208,7 @@ pub(crate) fn check_inputs(mdp: &TabularMdp, reward: &Reward, values: Option<&[f
 }
 
 /// The result of one Bellman backup of some values `V` (see [`bellman_backup`]).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Backup {
     /// `T V`.
     pub values: Vec<f64>,

@@ -197,7 +197,7 @@ pub enum SolverError {
 pub type Result<T, E = SolverError> = std::result::Result<T, E>;
 
 /// What a planner returns.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
     /// State values: `V*` up to the planner's accuracy (see [`ValueIteration`] and
     /// [`PolicyIteration`] for what each guarantees).

@@ -122,10 +122,9 @@ fn split_sweeps_give_the_same_numbers_on_one_thread_and_two() {
     let (one, d_one) = run(1);
     assert!(rayon::current_thread_index().is_none(), "the test's own thread is not on a pool");
     for (other, d_other) in [run(2), solve()] {
-        assert_eq!(one.values, other.values);
-        assert_eq!(one.policy, other.policy);
-        assert_eq!(d_one.solution, d_other.solution);
-        assert_eq!(d_one.iterations, d_other.iterations);
+        // Every field: values, policy, bound and sweep count.
+        assert_eq!(one, other);
+        assert_eq!(d_one, d_other);
     }
     let scale = reward.max_abs() / (1.0 - mdp.gamma());
     assert!(one.suboptimality <= 1e-6 * scale);
