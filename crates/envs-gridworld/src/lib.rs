@@ -42,6 +42,9 @@
 use mdp_core::{Features, MdpError, TabularMdp, Transition};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 
+/// The `rand` whose [`rand::Rng`] [`sample_true_weights`] takes (0.10).
+pub use rand;
+
 /// Action moving to the row above.
 pub const NORTH: usize = 0;
 /// Action moving to the column on the right.
