@@ -333,14 +333,20 @@ fn is_integer(x: f64) -> bool {
     x.is_finite() && x >= 0.0 && x.fract() == 0.0
 }
 
-/// `x` for a message: in exponent form from `1e16`, where `{}` would print every digit
-/// (309 of them for `1e308`).
-fn shown(x: f64) -> String {
-    if x.abs() < 1e16 { format!("{x}") } else { format!("{x:e}") }
+/// `x` for a message: as written (`5`, `2.5`) between `1e-4` and `1e16`, in exponent
+/// form outside, where `{}` prints every digit (309 of them for `1e308`, 300 zeros for
+/// `1e-300`).
+pub fn shown(x: f64) -> String {
+    if x == 0.0 || (1e-4..1e16).contains(&x.abs()) { format!("{x}") } else { format!("{x:e}") }
 }
 
 /// Converts a parsed JSON MDP file into the checked types.
 pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
+    // Before the indices, whose messages name the count.
+    if json.states > u32::MAX as usize {
+        let e = MdpError::TooManyStates { n_states: json.states, max: u32::MAX as usize };
+        return Err(FormatError::invalid(path, mdp_message(e)));
+    }
     for (row, &[s, a, next, _]) in json.transitions.iter().enumerate() {
         for (what, x, count) in
             [("state", s, json.states), ("action", a, json.actions), ("next state", next, json.states)]

@@ -89,13 +89,16 @@ const MAX_SECONDS: f64 = 3600.0;
 fn drive(args: &DriveArgs) -> Result<(), Failure> {
     let config = HighwayConfig::default();
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= MAX_SECONDS) {
-        return Err(input(format!("--seconds {} is invalid: expected a duration in (0, {MAX_SECONDS}]", args.seconds)));
+        return Err(input(format!(
+            "--seconds {} is invalid: expected a duration in (0, {MAX_SECONDS}]",
+            format::shown(args.seconds)
+        )));
     }
     let ticks = (args.seconds * config.hz).round() as usize;
     if ticks == 0 {
         return Err(input(format!(
             "--seconds {} is shorter than one tick ({} s): expected at least {}",
-            args.seconds,
+            format::shown(args.seconds),
             1.0 / config.hz,
             0.5 / config.hz
         )));
@@ -127,14 +130,15 @@ fn drive(args: &DriveArgs) -> Result<(), Failure> {
     let say = |text: String| {
         let _ = writeln!(std::io::stderr(), "{text}");
     };
-    if let Ended::Signal(name) = ended {
+    if let Ended::Signal(name, _) = ended {
         say(format!("the drive was ended by {name}"));
     }
     if record.states.is_empty() {
         say("the drive ended before it started; nothing written".to_owned());
         return match ended {
             Ended::Terminal(e) => Err(internal(format!("terminal: {e}"))),
-            _ => Ok(()),
+            Ended::Signal(_, signal) => Err(Failure::Signal(signal)),
+            Ended::Done => Ok(()),
         };
     }
     let n = record.states.len();
@@ -158,10 +162,11 @@ fn drive(args: &DriveArgs) -> Result<(), Failure> {
         n as f64 / config.hz,
         args.out.display()
     ));
-    if let Ended::Terminal(e) = ended {
-        return Err(internal(format!("terminal: {e} (the drive so far is saved)")));
+    match ended {
+        Ended::Terminal(e) => Err(internal(format!("terminal: {e} (the drive so far is saved)"))),
+        Ended::Signal(_, signal) => Err(Failure::Signal(signal)),
+        Ended::Done => Ok(()),
     }
-    Ok(())
 }
 
 /// The drive so far.
@@ -261,8 +266,9 @@ fn key(event: &crossterm::event::Event) -> Option<Key> {
 enum Ended {
     /// All its ticks, a script's end, or a key that ends it.
     Done,
-    /// A signal (SIGTERM, SIGHUP, SIGINT), taken as the end of the drive.
-    Signal(&'static str),
+    /// A signal (SIGTERM, SIGHUP, SIGINT; its name and number), taken as the end of
+    /// the drive.
+    Signal(&'static str, i32),
     /// The terminal failed (it was closed, say); what was driven is still saved.
     Terminal(std::io::Error),
 }
@@ -277,22 +283,25 @@ const ENDING_SIGNALS: [(i32, &str); 3] = [
     (signal_hook::consts::SIGINT, "SIGINT"),
 ];
 
-/// One flag per signal of [`ENDING_SIGNALS`], set when it arrives.
+/// A signal's flag, set when it arrives, its name and its number.
+type Watched = (Arc<AtomicBool>, &'static str, i32);
+
+/// One flag per signal of [`ENDING_SIGNALS`].
 #[cfg(unix)]
-fn watch_signals() -> Result<Vec<(Arc<AtomicBool>, &'static str)>, Failure> {
+fn watch_signals() -> Result<Vec<Watched>, Failure> {
     ENDING_SIGNALS
         .iter()
         .map(|&(signal, name)| {
             let flag = Arc::new(AtomicBool::new(false));
             signal_hook::flag::register(signal, Arc::clone(&flag))
                 .map_err(|e| internal(format!("cannot watch {name}: {e}")))?;
-            Ok((flag, name))
+            Ok((flag, name, signal))
         })
         .collect()
 }
 
 #[cfg(not(unix))]
-fn watch_signals() -> Result<Vec<(Arc<AtomicBool>, &'static str)>, Failure> {
+fn watch_signals() -> Result<Vec<Watched>, Failure> {
     Ok(Vec::new())
 }
 
@@ -314,7 +323,7 @@ fn play(space: &StateSpace, sim: &mut Highway, ticks: usize, record: &mut Record
     }
     let signals = watch_signals()?;
     let arrived =
-        || signals.iter().find(|(flag, _)| flag.load(Ordering::Relaxed)).map(|&(_, name)| Ended::Signal(name));
+        || signals.iter().find(|(flag, ..)| flag.load(Ordering::Relaxed)).map(|&(_, name, n)| Ended::Signal(name, n));
     let tick = Duration::from_secs_f64(1.0 / sim.config().hz);
     let _screen = Screen::enter()?;
     let mut out = std::io::stdout();
@@ -424,7 +433,7 @@ fn frame_size(sim: &Highway, ticks: usize) -> (usize, usize) {
         .iter()
         .enumerate()
         .map(|(row, line)| line.chars().count() + widest.get(row).map_or(0, |w| if *w > 0 { 3 + w } else { 0 }));
-    let below = [render::status(sim).chars().count(), HINTS[0].len(), HINTS[1].len()];
+    let below = [render::status_width(sim.config(), ticks), HINTS[0].len(), HINTS[1].len()];
     let cols = road.chain(below).max().unwrap_or(0);
     (cols, lines.len() + 2)
 }

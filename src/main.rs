@@ -97,8 +97,8 @@ struct SampleArgs {
     /// Number of trajectories m (with the horizon, at most 100,000,000 steps in all).
     #[arg(long, allow_hyphen_values = true)]
     trajectories: usize,
-    /// Steps per trajectory (default: ceil(log_gamma 0.01), footnote 4's horizon for an
-    /// error of 0.01 in the (1 - gamma)-scaled feature expectations).
+    /// Steps per trajectory (default: footnote 4's horizon for learn's default epsilon,
+    /// ceil(log_gamma(0.1 (1 - gamma))), 688 steps at gamma = 0.99).
     #[arg(long, allow_hyphen_values = true)]
     horizon: Option<usize>,
     /// Seed of the sampling RNG.
@@ -156,6 +156,9 @@ enum Failure {
     Input(String),
     /// Something failed while computing. Exit code 1.
     Internal(String),
+    /// Ended by a signal after saving its work and saying so: exit code `128 +` the
+    /// signal's number, as a shell reports a process the signal killed.
+    Signal(i32),
 }
 
 impl From<FormatError> for Failure {
@@ -202,6 +205,7 @@ fn main() -> ExitCode {
             say(&message);
             ExitCode::from(1)
         }
+        Err(Failure::Signal(signal)) => ExitCode::from(u8::try_from(128 + signal).unwrap_or(1)),
     }
 }
 
@@ -303,7 +307,7 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
                 "macrocell" => "--macrocell",
                 other => other,
             };
-            input(format!("{flag} {value} is invalid: {why}"))
+            input(format!("{flag} {} is invalid: {why}", format::shown(value)))
         }
         e => input(e),
     })?;
@@ -333,10 +337,13 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
     }
 }
 
-/// The default trajectory length: `H = ceil(log_gamma(0.01))`, the horizon of footnote 4
-/// for which truncation changes `(1 - gamma) mu` by at most 0.01.
+/// The default trajectory length: footnote 4's horizon `H_epsilon = ceil(log_gamma(epsilon
+/// (1 - gamma)))` for `learn`'s default `epsilon` (0.1), so that truncation changes `mu`
+/// by at most that `epsilon` (688 steps at `gamma = 0.99`). A shorter default would put
+/// `learn`'s default stopping rule out of reach with indicator features (see
+/// `experiments::fig4::default_horizon`).
 fn default_horizon(gamma: f64) -> usize {
-    mdp_core::epsilon_horizon(gamma, 0.01 / (1.0 - gamma)).expect("gamma was validated")
+    mdp_core::epsilon_horizon(gamma, irl::Config::default().epsilon).expect("gamma was validated")
 }
 
 /// Most steps `apprentice sample` writes, over all its trajectories.
@@ -381,12 +388,15 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
 
 fn learn(args: &LearnArgs) -> Result<(), Failure> {
     if !(args.epsilon.is_finite() && args.epsilon >= 0.0) {
-        return Err(input(format!("--epsilon {} is invalid: expected a finite non-negative number", args.epsilon)));
+        return Err(input(format!(
+            "--epsilon {} is invalid: expected a finite non-negative number",
+            format::shown(args.epsilon)
+        )));
     }
     if !(args.planner_tolerance.is_finite() && args.planner_tolerance > 0.0) {
         return Err(input(format!(
             "--planner-tolerance {} is invalid: expected a finite positive number",
-            args.planner_tolerance
+            format::shown(args.planner_tolerance)
         )));
     }
     let started = std::time::Instant::now();

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 /// See [`write_through`] for symbolic links, special files and descriptors.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
     write_through(path, |tmp| {
-        let mut file = std::fs::File::create(tmp)?;
+        let mut file = create_fresh(tmp)?;
         file.write_all(bytes)?;
         file.sync_all()
     })
@@ -46,6 +46,12 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
         }
         Destination::Over { target, existing } => {
             let tmp = temporary_beside(&target)?;
+            // Not followed if a link (or a leftover) is there: removed.
+            if let Err(e) = std::fs::remove_file(&tmp)
+                && e.kind() != io::ErrorKind::NotFound
+            {
+                return Err(e.into());
+            }
             let result = write(&tmp).and_then(|()| {
                 if let Some(meta) = &existing {
                     std::fs::set_permissions(&tmp, meta.permissions())?;
@@ -59,6 +65,18 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
             result
         }
     }
+}
+
+/// A new file at `path`. Whatever is already there (a leftover of a crashed run with
+/// the same process id, or a planted link) is removed first, not followed: the file
+/// is created exclusively, so a link put back in between makes it fail instead.
+fn create_fresh(path: &Path) -> io::Result<std::fs::File> {
+    match std::fs::remove_file(path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e),
+    }
+    std::fs::OpenOptions::new().write(true).create_new(true).open(path)
 }
 
 /// Where [`write_through`] puts a file.
@@ -164,14 +182,16 @@ fn private_dir() -> io::Result<PathBuf> {
 pub fn check_writable(out: &Path) -> Result<(), String> {
     let fail = |e: io::Error| format!("{}: {e}", out.display());
     match resolve(out).map_err(fail)? {
-        Destination::Into(target) => std::fs::OpenOptions::new().append(true).open(target).map(drop).map_err(fail),
+        // Not opened: opening a pipe for writing and closing it again would end its
+        // reader's input before the real write.
+        Destination::Into(_) => Ok(()),
         Destination::Over { target, .. } => {
             let dir = directory_of(&target);
             if !dir.is_dir() {
                 return Err(format!("{}: directory {} does not exist", out.display(), dir.display()));
             }
             let tmp = temporary_beside(&target).map_err(fail)?;
-            std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(&tmp).map_err(fail)?;
+            create_fresh(&tmp).map_err(fail)?;
             std::fs::remove_file(&tmp).map_err(fail)
         }
     }
@@ -188,27 +208,20 @@ pub fn keep_in_temp(name: &str, bytes: &[u8]) -> io::Result<PathBuf> {
     Ok(path)
 }
 
-/// Fails if `out` is the file `input` (the same file through any path or link): the
-/// output would replace the input it was made from.
+/// Fails if writing `out` would replace the file `input` (the same file through any
+/// path or symbolic link): the output would destroy the input it was made from. A
+/// hard link to it, whose own name alone is replaced, and a special file or
+/// descriptor, which is appended to, are not refused.
 pub fn check_not_input(out: &Path, out_flag: &str, input: &Path, input_flag: &str) -> Result<(), String> {
-    let (Ok(a), Ok(b)) = (std::fs::metadata(out), std::fs::metadata(input)) else { return Ok(()) };
-    #[cfg(unix)]
-    let same = {
-        use std::os::unix::fs::MetadataExt;
-        a.dev() == b.dev() && a.ino() == b.ino()
-    };
-    #[cfg(not(unix))]
-    let same = a.is_file()
-        && b.is_file()
-        && std::fs::canonicalize(out).ok().is_some_and(|p| std::fs::canonicalize(input).ok() == Some(p));
-    if same && a.is_file() {
-        return Err(format!(
+    let Ok(Destination::Over { target, existing: Some(_) }) = resolve(out) else { return Ok(()) };
+    match std::fs::canonicalize(input) {
+        Ok(input_file) if input_file == target => Err(format!(
             "{out_flag} {} is the file given to {input_flag} ({}): writing it would destroy the input",
             out.display(),
             input.display()
-        ));
+        )),
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 /// `path` with its symbolic links followed to the file they point to, which does not
@@ -281,6 +294,48 @@ mod tests {
         assert!(check_writable(&dir).is_err());
         assert!(check_not_input(&dir.join("old.json"), "--out", &dir.join("old.json"), "--in").is_err());
         assert!(check_not_input(&dir.join("new.json"), "--out", &dir.join("old.json"), "--in").is_ok());
+        // Through a symbolic link the input would be replaced; through a hard link only
+        // the other name is, and a descriptor is appended to.
+        std::os::unix::fs::symlink("old.json", dir.join("soft.json")).unwrap();
+        assert!(check_not_input(&dir.join("soft.json"), "--out", &dir.join("old.json"), "--in").is_err());
+        std::fs::hard_link(dir.join("old.json"), dir.join("hard.json")).unwrap();
+        assert!(check_not_input(&dir.join("hard.json"), "--out", &dir.join("old.json"), "--in").is_ok());
+        assert!(check_not_input(Path::new("/dev/null"), "--out", Path::new("/dev/null"), "--in").is_ok());
+        // A link planted at the temporary name is removed, not followed.
+        std::fs::write(dir.join("victim"), "precious").unwrap();
+        let planted = temporary_beside(&dir.join("x.json")).unwrap();
+        std::os::unix::fs::symlink(dir.join("victim"), &planted).unwrap();
+        check_writable(&dir.join("x.json")).unwrap();
+        assert!(std::fs::symlink_metadata(&planted).is_err());
+        std::os::unix::fs::symlink(dir.join("victim"), &planted).unwrap();
+        write_atomically(&dir.join("x.json"), b"new").unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("victim")).unwrap(), "precious");
+        assert_eq!(std::fs::read_to_string(dir.join("x.json")).unwrap(), "new");
+        for name in ["soft.json", "hard.json", "victim", "x.json"] {
+            std::fs::remove_file(dir.join(name)).unwrap();
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The probe must not open a pipe: its reader would see the end of its input.
+    #[cfg(unix)]
+    #[test]
+    fn a_pipe_is_checked_without_being_opened() {
+        let dir = std::env::temp_dir().join(format!("apprentice-output-fifo-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("pipe");
+        assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+        let (sender, receiver) = std::sync::mpsc::channel();
+        let reader = fifo.clone();
+        std::thread::spawn(move || sender.send(std::fs::read(&reader).unwrap()).unwrap());
+        let writer = fifo.clone();
+        std::thread::spawn(move || {
+            check_writable(&writer).unwrap();
+            write_atomically(&writer, b"all of it").unwrap();
+        });
+        let got = receiver.recv_timeout(std::time::Duration::from_secs(20)).expect("the reader got its input");
+        assert_eq!(got, b"all of it");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -116,6 +116,13 @@ fn bad_indices() {
     file["transitions"][2] = json!([0, 4294967296u64, 2, 1.0]);
     check_mdp(file, &["transition row 2: action 4294967296 is out of range (there are 2)"]);
     let mut file = valid();
+    file["transitions"][2] = json!([0, 0, 1e-300, 1.0]);
+    check_mdp(file, &["transition row 2: next state 1e-300 is not a non-negative integer"]);
+    // A count past the index type is named as such before any index is.
+    let mut file = with("states", json!(5_000_000_000u64));
+    file["transitions"][2] = json!([0, 0, 4294967296u64, 1.0]);
+    check_mdp(file, &["5000000000 states is more than the supported maximum of 4294967295"]);
+    let mut file = valid();
     file["transitions"][2] = json!([0, 1, 2, 1e300]);
     check_mdp(file, &["probability 1e300 is not in [0, 1]"]);
     check_mdp(with("initial", json!([1e300, 0.0, 0.0])), &["initial distribution sums to 1e300, expected 1"]);

@@ -250,7 +250,10 @@ fn bad_demonstrations_and_flags() {
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--demos", &empty], &["cannot be used with"]);
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "-1"], &["--epsilon -1"]);
     // A negative exponent (`-1e-6`) reaches our check, not clap's flag parser.
-    check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "-1e-6"], &["--epsilon -0.000001"]);
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "-1e-6"],
+        &["--epsilon -1e-6 is invalid"],
+    );
     check_input_error(&["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "--json"], &["'--json'", "--epsilon"]);
     for bad in ["0", "-0.001", "-1e-6", "nan", "inf"] {
         check_input_error(

@@ -68,7 +68,16 @@ impl Game {
     /// Waits for the game to end; returns everything it wrote to the terminal (its
     /// standard output and error both go there).
     #[track_caller]
-    fn finish(mut self) -> String {
+    fn finish(self) -> String {
+        let (status, shown) = self.finish_with_status();
+        assert!(status.success(), "the game failed ({status}):\n{shown}");
+        shown
+    }
+
+    /// Waits for the game to end; returns its exit status (`script -e` passes it on) and
+    /// everything it wrote to the terminal.
+    #[track_caller]
+    fn finish_with_status(mut self) -> (std::process::ExitStatus, String) {
         let deadline = Instant::now() + Duration::from_secs(20);
         let status = loop {
             if let Some(status) = self.child.try_wait().unwrap() {
@@ -82,8 +91,7 @@ impl Game {
         };
         let mut stderr = String::new();
         self.child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
-        assert!(status.success(), "the game failed ({status}): {stderr}\n{}", self.screen());
-        self.screen()
+        (status, format!("{stderr}{}", self.screen()))
     }
 }
 
@@ -167,7 +175,7 @@ fn apprentice_pid(script: u32) -> u32 {
 #[test]
 fn sigterm_ends_the_drive_restores_the_terminal_and_saves_the_drive() {
     let dir = tempfile::tempdir().unwrap();
-    for (signal, name) in [("-TERM", "SIGTERM"), ("-HUP", "SIGHUP")] {
+    for (signal, name, code) in [("-TERM", "SIGTERM", 143), ("-HUP", "SIGHUP", 129)] {
         let out = dir.path().join(format!("{name}.json"));
         let mut game = Game::start(&out, &["--seconds", "60"]);
         let pid = apprentice_pid(game.child.id());
@@ -177,7 +185,9 @@ fn sigterm_ends_the_drive_restores_the_terminal_and_saves_the_drive() {
         std::thread::sleep(Duration::from_millis(400));
         let status = Command::new("kill").args([signal, &pid.to_string()]).status().unwrap();
         assert!(status.success());
-        let shown = game.finish();
+        let (status, shown) = game.finish_with_status();
+        // Saved, and the exit code a shell gives a process the signal killed.
+        assert_eq!(status.code(), Some(code), "{shown}");
         assert!(shown.contains(&format!("the drive was ended by {name}")), "{shown}");
         // The alternate screen is left (and the cursor shown) before the last words.
         let left = shown.rfind("\x1b[?1049l").expect("the alternate screen is left");

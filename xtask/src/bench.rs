@@ -269,7 +269,13 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
     let report = |threads: Option<&str>| run(&mut learn(&["--json"], threads), "apprentice learn --json");
     let (two_json, one_json) = (report(None)?, report(Some("1"))?);
     if two_json != one_json {
-        return Err("apprentice learn --json depends on the thread count: the reports differ".into());
+        let at = two_json.bytes().zip(one_json.bytes()).position(|(a, b)| a != b).unwrap_or(two_json.len());
+        let around = |text: &str| text.get(at.saturating_sub(60)..(at + 60).min(text.len())).unwrap_or("").to_owned();
+        return Err(format!(
+            "apprentice learn --json depends on the thread count: the reports differ from byte {at}: {:?} with the default threads, {:?} on one",
+            around(&two_json),
+            around(&one_json)
+        ));
     }
     println!(
         "The default threads over one: {:.2}x (one thread's median over the default's); the same --json report, byte for byte ({} bytes), on both.",

@@ -3,7 +3,7 @@
 
 use std::io::Write;
 
-use crate::{Highway, HighwayError, Result};
+use crate::{Highway, HighwayConfig, HighwayError, Lane, Result};
 
 /// The colours of a [`Frame`], RGB; a pixel holds an index into this table.
 pub const PALETTE: [[u8; 3]; 9] = [
@@ -237,15 +237,44 @@ pub fn text(sim: &Highway) -> Vec<String> {
 /// A one-line status for [`text`]: time, lane, distance to the closest car in our
 /// lane (negative ahead).
 pub fn status(sim: &Highway) -> String {
-    let d = sim.distance().map_or_else(|| "none seen".to_owned(), |d| format!("{d:+} car lengths"));
+    let d = sim.distance().map_or_else(|| "none seen".to_owned(), distance_text);
     let lane = sim.lane().feature_name();
     format!("t = {:5.1} s  {lane:<13} closest car in lane: {d}", sim.tick() as f64 / sim.config().hz)
+}
+
+fn distance_text(d: i64) -> String {
+    format!("{d:+} car lengths")
+}
+
+/// The widest [`status`] line of a drive of `ticks` ticks: the longest time, lane name
+/// and distance it can show (a terminal narrower than that cuts the line).
+pub fn status_width(config: &HighwayConfig, ticks: usize) -> usize {
+    let time = format!("{:5.1}", ticks as f64 / config.hz).len();
+    let lane = Lane::ALL.iter().map(|l| l.feature_name().len()).max().unwrap_or(0).max(13);
+    let distances = -(config.view_ahead as i64)..=config.view_behind as i64;
+    let d = distances.map(|d| distance_text(d).len()).chain(["none seen".len()]).max().unwrap_or(0);
+    "t = ".len() + time + " s  ".len() + lane + " closest car in lane: ".len() + d
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{HighwayConfig, Lane};
+
+    #[test]
+    fn status_lines_fit_their_width() {
+        let config = HighwayConfig::default();
+        let ticks = 12_000;
+        let width = status_width(&config, ticks);
+        let mut sim = Highway::new(&config, 5).unwrap();
+        let mut widest = 0;
+        for t in 0..ticks {
+            widest = widest.max(status(&sim).len());
+            sim.step(Lane::ALL[(t / 37) % Lane::ALL.len()]);
+        }
+        assert!(widest <= width, "{widest} > {width}");
+        // At 1200 s the time has one digit more than the default drive's.
+        assert_eq!(status_width(&config, ticks), status_width(&config, 1200) + 1);
+    }
 
     #[test]
     fn pictures_show_the_cars_where_they_are() {
