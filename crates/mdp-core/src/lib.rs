@@ -63,12 +63,12 @@ pub use evaluation::{
 pub use features::{FeatureKind, FeatureRow, Features, Reward, dot};
 pub use mdp::{SUM_TOLERANCE, SuccessorBlock, TabularMdp, Transition};
 pub use policy::{Mixture, Policy};
-pub use rollout::{
-    Trajectory, empirical_feature_expectations, epsilon_horizon, sample_trajectories, sample_trajectory,
-};
 /// The `rand` whose [`rand::Rng`] the sampling functions take (0.10), so that a caller
 /// need not match its version: `mdp_core::rand::rngs::StdRng`.
 pub use rand;
+pub use rollout::{
+    Trajectory, empirical_feature_expectations, epsilon_horizon, sample_trajectories, sample_trajectory,
+};
 
 /// Runs `f` on rayon's pool with a helper task that keeps the pool's other workers
 /// awake, calling `rayon::yield_now` until `f` returns, so that the two-half joins of
