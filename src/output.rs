@@ -176,9 +176,10 @@ fn private_dir() -> io::Result<PathBuf> {
 }
 
 /// Fails early, before the work (a two-minute drive, a plan), if `out` cannot be
-/// written as [`write_through`] would write it: a special file or a descriptor must
-/// open for appending; for a regular file, new or not, the temporary file beside it
-/// must be creatable (it is created and removed again). Nothing else is touched.
+/// written as [`write_through`] would write it: for a regular file, new or not, the
+/// temporary file beside it must be creatable (it is created and removed again); a
+/// special file or a descriptor is only resolved, not opened (opening a pipe would end
+/// its reader's input). Nothing else is touched.
 pub fn check_writable(out: &Path) -> Result<(), String> {
     let fail = |e: io::Error| format!("{}: {e}", out.display());
     match resolve(out).map_err(fail)? {
