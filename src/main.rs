@@ -274,11 +274,12 @@ fn solve(args: &SolveArgs) -> Result<(), Failure> {
         let mut counts = vec![0usize; mdp.n_actions()];
         actions.iter().for_each(|&a| counts[a] += 1);
         let summary = format!(
-            "states {}, actions {}, discount {}\nobjective sum_s D(s) V*(s) = {objective}\n\
+            "states {}, actions {}, discount {}\nobjective sum_s D(s) V*(s) = {}\n\
              suboptimality bound {:e} ({} improvement steps)\nstates per action {counts:?}; --json prints every value and action\n",
             mdp.n_states(),
             mdp.n_actions(),
             mdp.gamma(),
+            format::shown(objective),
             plan.suboptimality,
             plan.iterations,
         );
