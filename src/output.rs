@@ -253,10 +253,17 @@ fn ends_with_separator(path: &Path) -> bool {
 mod tests {
     use super::*;
 
+    /// An empty directory of the temp dir for one test.
+    fn fresh_dir(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("apprentice-output-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
     #[test]
     fn failures_leave_the_old_file() {
-        let dir = std::env::temp_dir().join(format!("apprentice-output-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = fresh_dir("old");
         let path = dir.join("out.json");
         write_atomically(&path, b"first").unwrap();
         write_atomically(&path, b"second").unwrap();
@@ -282,9 +289,7 @@ mod tests {
         assert_eq!(std::fs::metadata(dir).unwrap().permissions().mode() & 0o777, 0o700);
         std::fs::remove_dir_all(dir).unwrap();
         // The probe leaves the directory as it was, an existing file included.
-        let dir = std::env::temp_dir().join(format!("apprentice-output-probe-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = fresh_dir("probe");
         std::fs::write(dir.join("old.json"), "old").unwrap();
         check_writable(&dir.join("old.json")).unwrap();
         check_writable(&dir.join("new.json")).unwrap();
@@ -322,9 +327,7 @@ mod tests {
     #[cfg(unix)]
     #[test]
     fn a_pipe_is_checked_without_being_opened() {
-        let dir = std::env::temp_dir().join(format!("apprentice-output-fifo-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = fresh_dir("fifo");
         let fifo = dir.join("pipe");
         assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
         let (sender, receiver) = std::sync::mpsc::channel();
@@ -344,9 +347,7 @@ mod tests {
     #[test]
     fn links_are_followed_modes_kept_and_special_files_written_into() {
         use std::os::unix::fs::{FileTypeExt, PermissionsExt, symlink};
-        let dir = std::env::temp_dir().join(format!("apprentice-output-links-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = fresh_dir("links");
         // A link (relative, as `ln -s` makes them) to a file: the file changes, the link stays.
         let file = dir.join("target.json");
         std::fs::write(&file, "old").unwrap();
