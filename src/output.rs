@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 /// See [`write_through`] for symbolic links, special files and descriptors.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
     write_through(path, |tmp| {
-        let mut file = create_fresh(tmp)?;
+        // `write_through` cleared the name: created exclusively, a link put there since
+        // makes it fail instead of being followed.
+        let mut file = std::fs::OpenOptions::new().write(true).create_new(true).open(tmp)?;
         file.write_all(bytes)?;
         file.sync_all()
     })
@@ -46,12 +48,7 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
         }
         Destination::Over { target, existing } => {
             let tmp = temporary_beside(&target)?;
-            // Not followed if a link (or a leftover) is there: removed.
-            if let Err(e) = std::fs::remove_file(&tmp)
-                && e.kind() != io::ErrorKind::NotFound
-            {
-                return Err(e.into());
-            }
+            clear(&tmp)?;
             let result = write(&tmp).and_then(|()| {
                 if let Some(meta) = &existing {
                     std::fs::set_permissions(&tmp, meta.permissions())?;
@@ -67,16 +64,13 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
     }
 }
 
-/// A new file at `path`. Whatever is already there (a leftover of a crashed run with
-/// the same process id, or a planted link) is removed first, not followed: the file
-/// is created exclusively, so a link put back in between makes it fail instead.
-fn create_fresh(path: &Path) -> io::Result<std::fs::File> {
+/// Removes whatever is at the temporary name `path` (a leftover of a crashed run with
+/// the same process id, or a planted link, which is then not followed).
+fn clear(path: &Path) -> io::Result<()> {
     match std::fs::remove_file(path) {
-        Ok(()) => {}
-        Err(e) if e.kind() == io::ErrorKind::NotFound => {}
-        Err(e) => return Err(e),
+        Err(e) if e.kind() != io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
     }
-    std::fs::OpenOptions::new().write(true).create_new(true).open(path)
 }
 
 /// Where [`write_through`] puts a file.
@@ -192,7 +186,8 @@ pub fn check_writable(out: &Path) -> Result<(), String> {
                 return Err(format!("{}: directory {} does not exist", out.display(), dir.display()));
             }
             let tmp = temporary_beside(&target).map_err(fail)?;
-            create_fresh(&tmp).map_err(fail)?;
+            clear(&tmp).map_err(fail)?;
+            std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(fail)?;
             std::fs::remove_file(&tmp).map_err(fail)
         }
     }
