@@ -157,19 +157,45 @@ fn a_drive_runs_to_its_end_or_until_escape() {
     assert!(shown.contains("nothing written") && !out.exists(), "{shown}");
 }
 
-/// The pid of the one `apprentice` process under `script`'s.
+/// The pid of the one `apprentice` process below `script`'s. `script -c` runs the
+/// command through `$SHELL -c`: bash execs it, so it is `script`'s child, but dash (or
+/// no `$SHELL`, so `/bin/sh`) forks it, so it is a grandchild. Hence the whole tree,
+/// read from each process's parent in `/proc/PID/stat`.
 fn apprentice_pid(script: u32) -> u32 {
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
-        let children = std::fs::read_to_string(format!("/proc/{script}/task/{script}/children")).unwrap_or_default();
-        if let Some(pid) = children.split_whitespace().filter_map(|p| p.parse::<u32>().ok()).find(|pid| {
-            std::fs::read_to_string(format!("/proc/{pid}/comm")).is_ok_and(|name| name.trim() == "apprentice")
-        }) {
+        let processes = processes();
+        let mut below = vec![script];
+        let mut found = None;
+        while let Some(parent) = below.pop() {
+            for (pid, _, name) in processes.iter().filter(|(_, ppid, _)| *ppid == parent) {
+                if name == "apprentice" {
+                    found = Some(*pid);
+                }
+                below.push(*pid);
+            }
+        }
+        if let Some(pid) = found {
             return pid;
         }
-        assert!(Instant::now() < deadline, "no apprentice process under script ({script})");
+        assert!(Instant::now() < deadline, "no apprentice process below script ({script})");
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// Every process's (pid, parent pid, name), from `/proc/PID/stat`: `pid (name) state
+/// ppid ...`, where the name may itself hold spaces or parentheses.
+fn processes() -> Vec<(u32, u32, String)> {
+    let Ok(entries) = std::fs::read_dir("/proc") else { return Vec::new() };
+    entries
+        .filter_map(|entry| {
+            let pid: u32 = entry.ok()?.file_name().to_str()?.parse().ok()?;
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+            let (open, close) = (stat.find('(')?, stat.rfind(')')?);
+            let ppid = stat[close + 1..].split_whitespace().nth(1)?.parse().ok()?;
+            Some((pid, ppid, stat[open + 1..close].to_owned()))
+        })
+        .collect()
 }
 
 #[test]
