@@ -76,6 +76,14 @@ struct LearnArgs {
 }
 
 /// Runs `apprentice highway ...`.
+impl HighwayArgs {
+    /// Whether this is `highway drive`, which ends on SIGTERM, SIGHUP or SIGINT by
+    /// saving the drive (its own signal handling).
+    pub fn drives(&self) -> bool {
+        matches!(self.command, HighwayCommand::Drive(_))
+    }
+}
+
 pub fn run(args: &HighwayArgs) -> Result<(), Failure> {
     match &args.command {
         HighwayCommand::Drive(args) => drive(args),

@@ -184,6 +184,12 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // A signal that ends a command while it writes a file removes the partial file; the
+    // drive instead saves itself on these signals. Without the watcher (it could not be
+    // started) the command still runs, as before.
+    if !matches!(&cli.command, Command::Highway(args) if args.drives()) {
+        let _ = apprentice::output::remove_temporaries_on_signals();
+    }
     let result = match cli.command {
         Command::Solve(args) => solve(&args),
         Command::Gridworld(args) => gridworld(&args),

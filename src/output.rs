@@ -36,6 +36,7 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
             // Not in the special file's directory (`/dev`), nor under a guessable name in
             // the shared temp dir, where a planted link would be followed.
             let private = private_dir()?;
+            let _pending = Pending::new(&private);
             let tmp = private.join(format!("{stem}{extension}"));
             let result = write(&tmp).and_then(|()| {
                 let mut into = std::fs::OpenOptions::new().append(true).open(&target)?;
@@ -49,6 +50,7 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
         Destination::Over { target, existing } => {
             let tmp = temporary_beside(&target)?;
             clear(&tmp)?;
+            let _pending = Pending::new(&tmp);
             let result = write(&tmp).and_then(|()| {
                 if let Some(meta) = &existing {
                     std::fs::set_permissions(&tmp, meta.permissions())?;
@@ -62,6 +64,77 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
             result
         }
     }
+}
+
+/// The temporary files and directories of the writes under way, which a terminating
+/// signal removes ([`remove_temporaries_on_signals`]).
+static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// A temporary path listed in [`PENDING`] while it lives; dropped, it is taken off the
+/// list (after the rename, or after its removal on an error).
+struct Pending(PathBuf);
+
+impl Pending {
+    fn new(path: &Path) -> Pending {
+        pending().push(path.to_owned());
+        Pending(path.to_owned())
+    }
+}
+
+impl Drop for Pending {
+    fn drop(&mut self) {
+        let mut list = pending();
+        if let Some(i) = list.iter().rposition(|p| *p == self.0) {
+            list.remove(i);
+        }
+    }
+}
+
+/// The list, even if a thread panicked while holding it (it stays a list of paths).
+fn pending() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    PENDING.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// From now on, SIGTERM, SIGINT or SIGHUP arriving during a write removes its temporary
+/// file (or private directory) before the process ends, so that no partial file is left
+/// beside `--out`; the process then ends by the signal, as it would have without this.
+/// A signal the process was started with ignored (SIGINT for a background job) stays
+/// ignored. A watcher thread does the work (no code runs in the signal handler); it holds
+/// the list from the removal to the end, so no write starts or finishes in between.
+/// Not for `highway drive`, which ends on these signals by saving the drive.
+#[cfg(unix)]
+pub fn remove_temporaries_on_signals() -> io::Result<()> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let caught: Vec<i32> = [SIGTERM, SIGINT, SIGHUP].into_iter().filter(|&s| !ignored_at_start(s)).collect();
+    let mut signals = signal_hook::iterator::Signals::new(&caught)?;
+    std::thread::Builder::new().name("signals".into()).spawn(move || {
+        if let Some(signal) = signals.forever().next() {
+            let list = pending();
+            for path in list.iter() {
+                let _ = if path.is_dir() { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) };
+            }
+            // Resets the handler and raises the signal again; `exit` only if that fails.
+            let _ = signal_hook::low_level::emulate_default_handler(signal);
+            std::process::exit(128 + signal);
+        }
+    })?;
+    Ok(())
+}
+
+/// Without signals to catch, nothing to do.
+#[cfg(not(unix))]
+pub fn remove_temporaries_on_signals() -> io::Result<()> {
+    Ok(())
+}
+
+/// Whether `signal` was ignored when the process started, from the `SigIgn` mask of
+/// `/proc/self/status` (Linux); elsewhere taken as not ignored.
+#[cfg(unix)]
+fn ignored_at_start(signal: i32) -> bool {
+    let Ok(status) = std::fs::read_to_string("/proc/self/status") else { return false };
+    let mask =
+        status.lines().find_map(|l| l.strip_prefix("SigIgn:")).and_then(|m| u64::from_str_radix(m.trim(), 16).ok());
+    mask.is_some_and(|m| (1..=64).contains(&signal) && m >> (signal - 1) & 1 == 1)
 }
 
 /// Removes whatever is at the temporary name `path` (a leftover of a crashed run with
@@ -186,9 +259,12 @@ pub fn check_writable(out: &Path) -> Result<(), String> {
                 return Err(format!("{}: directory {} does not exist", out.display(), dir.display()));
             }
             let tmp = temporary_beside(&target).map_err(fail)?;
-            clear(&tmp).map_err(fail)?;
-            std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(fail)?;
-            std::fs::remove_file(&tmp).map_err(fail)
+            // The file that fails is the temporary one, not `out` (which may exist).
+            let refused = |e: io::Error| format!("{}: cannot create a file in {} ({e})", out.display(), dir.display());
+            clear(&tmp).map_err(refused)?;
+            let _pending = Pending::new(&tmp);
+            std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(refused)?;
+            std::fs::remove_file(&tmp).map_err(refused)
         }
     }
 }

@@ -250,6 +250,14 @@ fn outputs_follow_links_and_write_into_devices() {
         check_input_error(&["gridworld", "--size", "4", "--macrocell", "2", "--out", "/dev/full"], &["/dev/full"]);
         assert!(std::fs::metadata("/dev/full").unwrap().file_type().is_char_device());
     }
+    // An existing file whose directory takes no new file: the error names the
+    // directory, not a missing `--out`.
+    if std::path::Path::new("/proc/version").exists() {
+        check_input_error(
+            &["gridworld", "--size", "4", "--macrocell", "2", "--out", "/proc/version"],
+            &["/proc/version: cannot create a file in /proc"],
+        );
+    }
     let out = dir.path().to_str().unwrap();
     check_input_error(&["gridworld", "--size", "4", "--macrocell", "2", "--out", out], &["is a directory"]);
     let mut names: Vec<String> =
@@ -268,4 +276,61 @@ fn sample_never_replaces_its_input() {
         &["--out", "is the file given to --mdp"],
     );
     assert_eq!(std::fs::read(&mdp).unwrap(), before);
+}
+
+/// SIGTERM while `sample` writes its file removes the partial temporary file beside
+/// `--out`, keeps the old `--out`, and ends the process by the signal. The write is
+/// caught in the act: once the temporary file has content the process is stopped
+/// (SIGSTOP), and only if the file is still there is SIGTERM sent, with SIGCONT.
+#[cfg(unix)]
+#[test]
+fn a_signal_during_a_write_leaves_no_partial_file() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = scratch();
+    let grid = dir.path().join("grid.json");
+    common::run_ok(&["gridworld", "--size", "32", "--macrocell", "8", "--out", grid.to_str().unwrap()]);
+    let out = dir.path().join("demos.json");
+    let kill = |signal: &str, pid: u32| {
+        assert!(std::process::Command::new("kill").args([signal, &pid.to_string()]).status().unwrap().success());
+    };
+    let mut caught = 0;
+    for _ in 0..20 {
+        std::fs::write(&out, "precious").unwrap();
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"))
+            .args(["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "5000", "--horizon", "1000"])
+            .args(["--out", out.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let tmp = dir.path().join(format!(".demos.tmp-{}.json", child.id()));
+        let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
+        let mut in_the_act = false;
+        while child.try_wait().unwrap().is_none() {
+            if written() {
+                kill("-STOP", child.id());
+                in_the_act = written();
+                if in_the_act {
+                    kill("-TERM", child.id());
+                }
+                kill("-CONT", child.id());
+                break;
+            }
+        }
+        let status = child.wait().unwrap();
+        let names: Vec<String> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        assert!(names.iter().all(|n| !n.contains(".tmp-")), "a temporary file is left: {names:?}");
+        if in_the_act {
+            assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
+            assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious");
+            caught += 1;
+            if caught == 3 {
+                return;
+            }
+        } else {
+            assert!(status.success(), "{status}");
+        }
+    }
+    panic!("the write was caught in the act only {caught} times in 20 runs");
 }
