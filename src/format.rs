@@ -544,6 +544,19 @@ fn read_npz<R: Read + Seek>(path: &Path, reader: R) -> Result<MdpFile> {
             format!("unknown array `{unknown}`, expected {}", ARRAYS.map(|a| format!("`{a}`")).join(", ")),
         ));
     }
+    // Two entries of one name: the zip reader keeps the last one silently; refused, as
+    // the JSON form refuses a duplicate key.
+    let zip = archive.zip_archive();
+    if zip.len() != zip.file_names().count() {
+        let mut seen = std::collections::HashSet::new();
+        let duplicate = (0..zip.len()).find_map(|i| {
+            zip.by_index_raw(i).ok().map(|f| f.name().to_owned()).filter(|name| !seen.insert(name.clone()))
+        });
+        return Err(FormatError::invalid(
+            path,
+            format!("two entries are named {:?}, expected each array once", duplicate.unwrap_or_default()),
+        ));
+    }
     let (p_shape, p) = npz_array(path, &mut archive, "P")?.ok_or_else(|| missing(path, "P"))?;
     let (phi_shape, phi) = npz_array(path, &mut archive, "phi")?.ok_or_else(|| missing(path, "phi"))?;
     let (d_shape, initial) = npz_array(path, &mut archive, "initial")?.ok_or_else(|| missing(path, "initial"))?;

@@ -250,13 +250,20 @@ fn weights(file: &MdpFile, mdp_path: &Path, weights: Option<&Path>, hint: &str) 
 }
 
 /// The reward `w . phi`, refused as bad input when its values `max |R| / (1 - gamma)`
-/// would overflow (weights of `1e308`), before a planner meets it.
-fn reward(mdp: &mdp_core::TabularMdp, features: &mdp_core::Features, w: &[f64]) -> Result<mdp_core::Reward, Failure> {
+/// would overflow (weights of `1e308`), before a planner meets it; `source` is the file
+/// the weights came from, named in the message.
+fn reward(
+    mdp: &mdp_core::TabularMdp,
+    features: &mdp_core::Features,
+    w: &[f64],
+    source: &Path,
+) -> Result<mdp_core::Reward, Failure> {
     let reward = features.reward(w).map_err(input)?;
     let scale = reward.max_abs();
     if !(scale / (1.0 - mdp.gamma())).is_finite() {
         return Err(input(format!(
-            "the reward weights give max |R| = {scale:e}, whose values max |R| / (1 - gamma) overflow"
+            "{}: the reward weights give max |R| = {scale:e}, whose values max |R| / (1 - gamma) overflow",
+            source.display()
         )));
     }
     Ok(reward)
@@ -268,7 +275,7 @@ const PASS_WEIGHTS: &str = "pass --weights FILE";
 fn solve(args: &SolveArgs) -> Result<(), Failure> {
     let file = format::read_mdp(&args.mdp)?;
     let w = weights(&file, &args.mdp, args.weights.as_deref(), PASS_WEIGHTS)?;
-    let reward = reward(&file.mdp, &file.features, &w)?;
+    let reward = reward(&file.mdp, &file.features, &w, args.weights.as_deref().unwrap_or(&args.mdp))?;
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let objective = mdp_core::objective(&file.mdp, &plan.values);
     let actions = plan.policy.as_deterministic().expect("planners return deterministic policies");
@@ -382,7 +389,7 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
         }
     }
     let w = weights(&file, &args.mdp, args.weights.as_deref(), PASS_WEIGHTS)?;
-    let reward = reward(&file.mdp, &file.features, &w)?;
+    let reward = reward(&file.mdp, &file.features, &w, args.weights.as_deref().unwrap_or(&args.mdp))?;
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
     let trajectories = mdp_core::sample_trajectories(&file.mdp, &plan.policy, args.trajectories, horizon, &mut rng);
@@ -417,7 +424,7 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
         }
         None => {
             let w = weights(&file, &args.mdp, None, "--exact-expert plans for them; learn from --demos FILE instead")?;
-            let plan = solvers::optimal_plan(mdp, &reward(mdp, features, &w)?).map_err(internal)?;
+            let plan = solvers::optimal_plan(mdp, &reward(mdp, features, &w, &args.mdp)?).map_err(internal)?;
             irl::mu_expert_exact(mdp, features, &plan.policy).map_err(internal)?
         }
     };

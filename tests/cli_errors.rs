@@ -131,7 +131,12 @@ fn bad_indices() {
     check_mdp(with("features", json!({"n_features": 0, "rows": [[], [], []]})), &["features.n_features is 0"]);
     check_mdp(with("features", json!([[], [], []])), &["features[0] is empty"]);
     // Finite weights whose values overflow are bad input (exit 2), not a failure.
-    check_mdp(with("reward_weights", json!([1e308, 1e308])), &["max |R| / (1 - gamma) overflow"]);
+    // The message names the file the weights came from: the MDP file, or --weights.
+    check_mdp(with("reward_weights", json!([1e308, 1e308])), &["bad.json: the reward weights", "overflow"]);
+    let dir = scratch();
+    let mdp = write(dir.path(), "ok.json", &valid().to_string());
+    let huge = write(dir.path(), "huge.json", "[1e308, 1e308]");
+    check_input_error(&["solve", "--mdp", &mdp, "--weights", &huge], &["huge.json: the reward weights", "overflow"]);
     check_mdp(with("actions", json!(-2)), &["actions", "invalid value: integer `-2`, expected a non-negative integer"]);
     check_mdp(with("states", json!(3.5)), &["states", "floating point `3.5`, expected a non-negative integer"]);
     check_mdp(with("states", json!("3")), &["states", "expected a non-negative integer"]);
@@ -184,6 +189,7 @@ fn bad_npz_files() {
     check("bad_shape.npz", &["array P has shape [2, 3, 4]"]);
     check("bad_missing.npz", &["no array \"phi\""]);
     check("bad_extra.npz", &["unknown array `reward_weight`", "`reward_weights`"]);
+    check("bad_duplicate.npz", &["two entries are named \"discount.npy\""]);
     // An .npz MDP file serves as a weights file too (its reward_weights), as a JSON one does.
     let small = format!("{fixtures}/small.json");
     let own = common::run_ok(&["solve", "--mdp", &small, "--json"]);
