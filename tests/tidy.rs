@@ -1,5 +1,9 @@
 //! Architecture invariants that cannot rot (ARCHITECTURE.md): each crate's normal
 //! dependencies point down the layer table only, and clarabel stays inside `irl`.
+//!
+//! The dependencies come from `cargo metadata`, Cargo's own reading of the manifests,
+//! so every way of writing one counts (`[dependencies]`, `[dependencies.foo]`,
+//! `[target.'cfg(..)'.dependencies]`, renamed packages).
 
 use std::collections::BTreeMap;
 
@@ -13,38 +17,44 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("experiments", &["mdp-core", "solvers", "irl", "envs-gridworld", "envs-highway"]),
 ];
 
-/// The names under `[dependencies]` of a Cargo.toml (not dev or build ones).
-fn normal_dependencies(manifest: &str) -> Vec<String> {
-    let mut names = Vec::new();
-    let mut inside = false;
-    for line in manifest.lines() {
-        let line = line.trim();
-        if line.starts_with('[') {
-            inside = line == "[dependencies]";
+/// Each workspace package under `crates/` with the package names of its normal
+/// dependencies (not dev or build ones, whatever their target), from `cargo metadata`.
+fn normal_dependencies(metadata: &serde_json::Value) -> BTreeMap<String, Vec<String>> {
+    let mut packages = BTreeMap::new();
+    for package in metadata["packages"].as_array().expect("cargo metadata lists packages") {
+        let manifest = package["manifest_path"].as_str().unwrap().replace('\\', "/");
+        if !manifest.contains("/crates/") {
             continue;
         }
-        if inside && !line.is_empty() && !line.starts_with('#') {
-            let name = line.split(['=', '.', ' ']).next().unwrap_or_default();
-            names.push(name.trim().to_owned());
-        }
+        let deps = package["dependencies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| d["kind"].is_null())
+            .map(|d| d["name"].as_str().unwrap().to_owned())
+            .collect();
+        packages.insert(package["name"].as_str().unwrap().to_owned(), deps);
     }
-    names
+    packages
 }
 
 #[test]
 fn crates_depend_only_downwards() {
-    let root = env!("CARGO_MANIFEST_DIR");
+    let output = std::process::Command::new(env!("CARGO"))
+        .args(["metadata", "--format-version", "1", "--no-deps"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo runs");
+    assert!(output.status.success(), "cargo metadata: {}", String::from_utf8_lossy(&output.stderr));
+    let metadata: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let allowed: BTreeMap<&str, &[&str]> = ALLOWED.iter().copied().collect();
     let workspace: Vec<&str> = allowed.keys().copied().collect();
-    let mut seen = 0;
-    for entry in std::fs::read_dir(format!("{root}/crates")).unwrap() {
-        let dir = entry.unwrap().path();
-        let name = dir.file_name().unwrap().to_str().unwrap().to_owned();
-        let manifest = std::fs::read_to_string(dir.join("Cargo.toml")).unwrap();
+    let packages = normal_dependencies(&metadata);
+    for (name, deps) in &packages {
         let Some(ok) = allowed.get(name.as_str()) else {
             panic!("crates/{name} is not in the layer table of tests/tidy.rs and ARCHITECTURE.md");
         };
-        for dep in normal_dependencies(&manifest) {
+        for dep in deps {
             if workspace.contains(&dep.as_str()) {
                 assert!(ok.contains(&dep.as_str()), "crates/{name} depends on {dep}, which is not below it");
             }
@@ -52,15 +62,25 @@ fn crates_depend_only_downwards() {
                 assert_eq!(name, "irl", "crates/{name} uses clarabel: keep the QP solver inside irl");
             }
         }
-        seen += 1;
     }
-    assert!(seen >= 4, "found only {seen} crates");
+    assert_eq!(packages.len(), ALLOWED.len(), "the crates under crates/: {:?}", packages.keys());
 }
 
+/// The reading counts target-specific and table-form dependencies as normal ones, and
+/// dev and build ones not.
 #[test]
-fn the_parser_reads_dependency_sections() {
-    let deps = normal_dependencies(
-        "[package]\nname = \"x\"\n[dependencies]\na.workspace = true\nb = \"1\"\n[dev-dependencies]\nc = \"1\"\n",
-    );
-    assert_eq!(deps, ["a", "b"]);
+fn the_reading_keeps_normal_dependencies_only() {
+    let metadata = serde_json::json!({"packages": [{
+        "name": "solvers",
+        "manifest_path": "/w/crates/solvers/Cargo.toml",
+        "dependencies": [
+            {"name": "mdp-core", "kind": null, "target": null},
+            {"name": "irl", "kind": null, "target": "cfg(unix)"},
+            {"name": "experiments", "kind": "dev", "target": null},
+            {"name": "envs-highway", "kind": "build", "target": null},
+        ],
+    }, {"name": "xtask", "manifest_path": "/w/xtask/Cargo.toml", "dependencies": []}]});
+    let packages = normal_dependencies(&metadata);
+    assert_eq!(packages.len(), 1);
+    assert_eq!(packages["solvers"], ["mdp-core", "irl"]);
 }
