@@ -333,12 +333,8 @@ fn is_integer(x: f64) -> bool {
     x.is_finite() && x >= 0.0 && x.fract() == 0.0
 }
 
-/// `x` for a message: as written (`5`, `2.5`) between `1e-4` and `1e16`, in exponent
-/// form outside, where `{}` prints every digit (309 of them for `1e308`, 300 zeros for
-/// `1e-300`).
-pub fn shown(x: f64) -> String {
-    if x == 0.0 || (1e-4..1e16).contains(&x.abs()) { format!("{x}") } else { format!("{x:e}") }
-}
+/// `x` for a message, as the libraries' messages write it ([`mdp_core::shown`]).
+pub use mdp_core::shown;
 
 /// Converts a parsed JSON MDP file into the checked types.
 pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {

@@ -59,7 +59,7 @@ pub const WEST: usize = 3;
 #[non_exhaustive]
 pub enum GridworldError {
     /// A parameter is out of its domain.
-    #[error("{name} = {value} is invalid: {why}")]
+    #[error("{name} = {} is invalid: {why}", mdp_core::shown(*value))]
     Config {
         /// Parameter name.
         name: &'static str,
@@ -101,6 +101,10 @@ impl GridworldConfig {
         if self.size == 0 {
             return bad("size", 0.0, "expected at least 1 cell per side");
         }
+        // Before anything squares the size (`n_macrocells` would wrap from 2^32).
+        if (self.size as u64).saturating_mul(self.size as u64) > u64::from(u32::MAX) {
+            return bad("size", self.size as f64, "expected at most 65535 cells per side");
+        }
         if self.macrocell == 0 || self.macrocell > self.size {
             return bad("macrocell", self.macrocell as f64, "expected between 1 and the grid size");
         }
@@ -110,9 +114,6 @@ impl GridworldConfig {
                 self.macrocell as f64,
                 "expected at least 2 macrocells (footnote 7 keeps instances with two non-zero weights)",
             );
-        }
-        if (self.size as u64).pow(2) > u64::from(u32::MAX) {
-            return bad("size", self.size as f64, "expected at most 65535 cells per side");
         }
         if !(0.0..=1.0).contains(&self.slip) {
             return bad("slip", self.slip, "expected a probability in [0, 1]");
@@ -386,6 +387,12 @@ mod tests {
         assert_eq!(err.to_string(), "slip = 1.5 is invalid: expected a probability in [0, 1]");
         assert!(Gridworld::new(&GridworldConfig { size: 4, macrocell: 4, ..GridworldConfig::default() }, 0).is_err());
         assert!(Gridworld::new(&GridworldConfig { gamma: 1.0, ..GridworldConfig::default() }, 0).is_err());
+        // A size whose square overflows is named as the size, not as too few
+        // macrocells (from a wrapped count), and without an overflow.
+        for size in [65_536, 1 << 32, usize::MAX] {
+            let err = GridworldConfig { size, macrocell: 1, ..GridworldConfig::default() }.validate().unwrap_err();
+            assert!(matches!(err, GridworldError::Config { name: "size", .. }), "{size}: {err}");
+        }
     }
 
     /// Found by a review: a tiny `nonzero_probability` passed `validate` and made

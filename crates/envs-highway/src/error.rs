@@ -5,7 +5,7 @@
 #[non_exhaustive]
 pub enum HighwayError {
     /// A configuration field is out of its domain.
-    #[error("{name} = {value} is invalid: {why}")]
+    #[error("{name} = {} is invalid: {why}", mdp_core::shown(*value))]
     Config {
         /// Field name (or the derived quantity that is wrong).
         name: &'static str,

@@ -48,8 +48,28 @@ impl StateSpace {
         self.config.ticks_per_car_length() * self.config.n_lateral() * self.codes().pow(3)
     }
 
+    /// Whether `s` is a state of this space: `phase < ticks_per_car_length`, `lateral <
+    /// n_lateral` and every cell below `n_distances` (its fields are public, so any
+    /// value can be written).
+    pub fn contains(&self, s: &DiscreteState) -> bool {
+        s.phase < self.config.ticks_per_car_length()
+            && s.lateral < self.config.n_lateral()
+            && s.cells.iter().flatten().all(|&c| c < self.config.n_distances())
+    }
+
+    /// Panics with the state if it is not one of this space.
+    #[track_caller]
+    fn check(&self, s: &DiscreteState) {
+        assert!(self.contains(s), "{s:?} is not a state of this highway's state space");
+    }
+
     /// The index of a discrete state.
+    ///
+    /// # Panics
+    /// If `s` is not a state of this space ([`StateSpace::contains`]), as for the
+    /// other methods that take a [`DiscreteState`].
     pub fn index(&self, s: &DiscreteState) -> usize {
+        self.check(s);
         let l = self.codes();
         let mut i = s.phase * self.config.n_lateral() + s.lateral;
         for cell in s.cells {
@@ -58,8 +78,12 @@ impl StateSpace {
         i
     }
 
-    /// The discrete state of an index (`index < n_states()`).
+    /// The discrete state of an index.
+    ///
+    /// # Panics
+    /// If `index >= n_states()`.
     pub fn state(&self, mut index: usize) -> DiscreteState {
+        assert!(index < self.n_states(), "state index {index} is out of range (there are {})", self.n_states());
         let l = self.codes();
         let mut cells = [None; 3];
         for slot in (0..3).rev() {
@@ -91,11 +115,16 @@ impl StateSpace {
                 return Err(HighwayError::Encode(format!("two cars in lane {:?}", car.lane)));
             }
         }
-        Ok(self.index(&DiscreteState { phase, lateral: sim.lateral(), cells }))
+        let state = DiscreteState { phase, lateral: sim.lateral(), cells };
+        if !self.contains(&state) {
+            return Err(HighwayError::Encode(format!("{state:?} is outside the state space")));
+        }
+        Ok(self.index(&state))
     }
 
     /// The lane we are in, in state `s`.
     pub fn lane(&self, s: &DiscreteState) -> Lane {
+        self.check(s);
         self.config.lane_at(s.lateral)
     }
 
@@ -112,6 +141,7 @@ impl StateSpace {
 
     /// `P(s' | s, a)` as a list of `(s', probability)` with positive probabilities.
     pub fn successors(&self, s: &DiscreteState, action: Lane) -> Vec<(usize, f64)> {
+        self.check(s);
         let target = self.config.lane_centre(action);
         let lateral = match target.cmp(&s.lateral) {
             std::cmp::Ordering::Greater => s.lateral + 1,
@@ -240,6 +270,20 @@ mod tests {
         }
         let s = DiscreteState { phase: 4, lateral: 12, cells: [Some(9), None, Some(0)] };
         assert_eq!(space.state(space.index(&s)), s);
+        // States outside the space (their fields are public) are named, not numbered.
+        assert!(space.contains(&s));
+        for bad in [
+            DiscreteState { lateral: 13, ..s },
+            DiscreteState { phase: 5, ..s },
+            DiscreteState { cells: [None, Some(10), None], ..s },
+        ] {
+            assert!(!space.contains(&bad), "{bad:?}");
+            let panic = std::panic::catch_unwind(|| space.index(&bad)).unwrap_err();
+            assert!(panic.downcast_ref::<String>().unwrap().contains("is not a state of this highway"));
+            assert!(std::panic::catch_unwind(|| space.features(&bad)).is_err());
+            assert!(std::panic::catch_unwind(|| space.successors(&bad, Lane::Middle)).is_err());
+        }
+        assert!(std::panic::catch_unwind(|| space.state(space.n_states())).is_err());
     }
 
     #[test]

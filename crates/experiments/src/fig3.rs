@@ -117,6 +117,7 @@ pub fn run(config: &Fig3Config, instance: usize) -> Result<Fig3Run> {
 /// Runs every instance in parallel; the result is in instance order and does not
 /// depend on the number of threads.
 pub fn run_all(config: &Fig3Config) -> Result<Vec<Fig3Run>> {
+    config.validate()?;
     (0..config.runs).into_par_iter().map(|i| run(config, i)).collect()
 }
 
@@ -145,6 +146,9 @@ mod tests {
     #[test]
     fn runs_are_reproducible_and_curves_decrease() {
         let config = Fig3Config { size: 16, macrocell: 4, runs: 2, iterations: 6, seed: 5 };
+        // run_all checks the config as run does (no runs is not an empty success).
+        let none = run_all(&Fig3Config { runs: 0, ..config.clone() }).unwrap_err();
+        assert_eq!(none.to_string(), "fig3: runs must be at least 1");
         let a = run(&config, 1).unwrap();
         let b = run(&config, 1).unwrap();
         assert_eq!(a.max_margin, b.max_margin);

@@ -237,6 +237,7 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
 
 /// Runs every instance in parallel, in instance order.
 pub fn run_all(config: &Fig4Config) -> Result<Vec<Fig4Run>> {
+    config.validate()?;
     (0..config.instances).into_par_iter().map(|i| run(config, i)).collect()
 }
 

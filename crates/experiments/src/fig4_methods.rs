@@ -152,6 +152,7 @@ pub fn run(config: &Fig4MethodsConfig, instance: usize) -> Result<Fig4MethodsRun
 
 /// Runs every instance in parallel, in instance order.
 pub fn run_all(config: &Fig4MethodsConfig) -> Result<Vec<Fig4MethodsRun>> {
+    config.validate()?;
     (0..config.base.instances).into_par_iter().map(|i| run(config, i)).collect()
 }
 

@@ -6,6 +6,10 @@
 //!   an exact expert (Figure 3).
 //! - [`fig4`]: performance against the number of expert trajectories, for the two IRL
 //!   variants of footnote 8 and the three baselines of Sec. 5.1 (Figure 4).
+//! - [`fig4_methods`]: the same measure for the methods beyond the paper (LPAL, MWAL,
+//!   MaxEnt) beside projection.
+//! - [`table1`]: the highway's five driving styles, each demonstrated, learned and
+//!   compared feature by feature (Table 1).
 //!
 //! Each experiment is a list of independent runs (one per gridworld instance), each
 //! with its own seed derived from the config's seed and the run's index by
@@ -48,6 +52,9 @@ pub enum ExperimentError {
     /// The learning loop failed.
     #[error(transparent)]
     Irl(#[from] irl::IrlError),
+    /// The highway world (Table 1) could not be built or simulated.
+    #[error(transparent)]
+    Highway(#[from] envs_highway::HighwayError),
     /// A config field is invalid.
     #[error("{0}")]
     Config(String),

@@ -73,7 +73,7 @@ impl Table1Config {
 
     /// Checks the fields.
     pub fn validate(&self) -> Result<()> {
-        self.highway.validate().map_err(highway)?;
+        self.highway.validate()?;
         for (name, value) in [("samples", self.samples), ("rollouts", self.rollouts), ("horizon", self.horizon)] {
             if value == 0 {
                 return Err(ExperimentError::Config(format!("table1: {name} must be at least 1")));
@@ -81,10 +81,6 @@ impl Table1Config {
         }
         Ok(())
     }
-}
-
-fn highway(e: envs_highway::HighwayError) -> ExperimentError {
-    ExperimentError::Config(format!("highway: {e}"))
 }
 
 /// The six features of Table 1, in its order, as `(1 - gamma)`-scaled values.
@@ -223,12 +219,12 @@ pub struct Table1Row {
 /// `Highway::new(world.config(), seed)`: the states, the actions and, per tick, the
 /// simulator's features.
 pub fn demonstrate(world: &HighwayMdp, style: Style, samples: usize, seed: u64) -> Result<(Trajectory, Vec<Vec<f64>>)> {
-    let mut sim = Highway::new(world.config(), seed).map_err(highway)?;
+    let mut sim = Highway::new(world.config(), seed)?;
     let mut states = Vec::with_capacity(samples);
     let mut actions = Vec::with_capacity(samples);
     let mut features = Vec::with_capacity(samples);
     for _ in 0..samples {
-        states.push(world.space().encode(&sim).map_err(highway)?);
+        states.push(world.space().encode(&sim)?);
         features.push(sim.features());
         let action = style.action(&sim);
         actions.push(action.index());
@@ -244,7 +240,7 @@ pub fn style_policy(world: &HighwayMdp, style: Style) -> Result<Policy> {
     let config = world.config();
     let actions = (0..space.n_states())
         .map(|s| {
-            let sim = Highway::at(config, &space.state(s), 0).map_err(highway)?;
+            let sim = Highway::at(config, &space.state(s), 0)?;
             Ok(style.action(&sim).index())
         })
         .collect::<Result<Vec<usize>>>()?;
@@ -352,11 +348,11 @@ pub fn monte_carlo(
                 })
                 .unwrap_or(&mixture[mixture.len() - 1])
                 .0;
-            let mut sim = Highway::new(config, seed).map_err(highway)?;
+            let mut sim = Highway::new(config, seed)?;
             let mut sum = vec![0.0; k];
             let mut discount = 1.0 - gamma;
             for _ in 0..horizon {
-                let s = space.encode(&sim).map_err(highway)?;
+                let s = space.encode(&sim)?;
                 sum.iter_mut().zip(sim.features()).for_each(|(a, f)| *a += discount * f);
                 discount *= gamma;
                 sim.step(Lane::ALL[policy.sample_action(s, &mut coin)]);
@@ -387,8 +383,15 @@ pub struct StyleRun {
     pub learned: Learned,
 }
 
-/// Runs one style: its demonstration, learning, the pick and its estimate.
+/// Runs one style: its demonstration, learning, the pick and its estimate. `world`
+/// must be the MDP of `config.highway` ([`world`]); another is refused.
 pub fn run(world: &HighwayMdp, config: &Table1Config, style: Style) -> Result<StyleRun> {
+    config.validate()?;
+    if *world.config() != config.highway {
+        return Err(ExperimentError::Config(
+            "table1: the world was built from another highway config than config.highway".into(),
+        ));
+    }
     let started = std::time::Instant::now();
     let index = Style::ALL.iter().position(|&s| s == style).expect("a style") as u64;
     let (demonstration, _) = demonstrate(world, style, config.samples, run_seed(config.seed, index))?;
@@ -416,13 +419,12 @@ pub fn run(world: &HighwayMdp, config: &Table1Config, style: Style) -> Result<St
 
 /// Runs the five styles (in parallel) on `world`; in the paper's order.
 pub fn run_all(world: &HighwayMdp, config: &Table1Config) -> Result<Vec<StyleRun>> {
-    config.validate()?;
     Style::ALL.par_iter().map(|&style| run(world, config, style)).collect()
 }
 
 /// The MDP of `config.highway`.
 pub fn world(config: &Table1Config) -> Result<HighwayMdp> {
-    HighwayMdp::new(&config.highway).map_err(highway)
+    Ok(HighwayMdp::new(&config.highway)?)
 }
 
 /// The paper's Table 1 (Abbeel & Ng 2004): per style, `mu_hat_E`, `mu(pi~)` and `w~`
@@ -486,11 +488,11 @@ pub fn drive(
     seed: u64,
     visit: &mut dyn FnMut(&Highway),
 ) -> Result<()> {
-    let mut sim = Highway::new(world.config(), seed).map_err(highway)?;
+    let mut sim = Highway::new(world.config(), seed)?;
     let mut rng = StdRng::seed_from_u64(seed);
     for _ in 0..ticks {
         visit(&sim);
-        let s = world.space().encode(&sim).map_err(highway)?;
+        let s = world.space().encode(&sim)?;
         sim.step(Lane::ALL[policy.sample_action(s, &mut rng)]);
     }
     visit(&sim);
@@ -523,6 +525,12 @@ mod tests {
         assert!((lanes - 1.0).abs() < 0.011, "the lane indicators sum to 1 up to truncation: {lanes}");
         assert!(a.expert.right_lane > 0.5 && a.expert.max_gap(&a.learned) <= 0.1, "{a:?}");
         assert!((a.weights.values().iter().map(|w| w * w).sum::<f64>()).sqrt() <= 1.0 + 1e-12);
+        // The config is checked, and the world must be the one it describes.
+        let err = run(&world, &Table1Config { samples: 0, ..config.clone() }, Style::RightLaneNice).unwrap_err();
+        assert_eq!(err.to_string(), "table1: samples must be at least 1");
+        let other = Table1Config { highway: HighwayConfig { view_ahead: 4, ..config.highway.clone() }, ..config };
+        let err = run(&world, &other, Style::RightLaneNice).unwrap_err();
+        assert!(err.to_string().contains("another highway config"), "{err}");
     }
 
     #[test]

@@ -77,8 +77,14 @@ pub fn mimic(demonstrations: &[Trajectory], n_states: usize, n_actions: usize) -
     policy_from_rows(rows, n_actions)
 }
 
-/// Checks `regions` and returns the number of regions, `max + 1`.
+/// Checks `regions` (not empty, every id below `regions.len()`, so that the counts
+/// take at most a table of the states' size) and returns the number of regions,
+/// `max + 1`.
 fn region_count(regions: &[usize]) -> Result<usize> {
+    let n_states = regions.len();
+    if let Some((state, &region)) = regions.iter().enumerate().find(|(_, r)| **r >= n_states) {
+        return Err(IrlError::Region { state, region, n_states });
+    }
     regions.iter().max().map(|m| m + 1).ok_or(IrlError::Empty("region map"))
 }
 
@@ -185,5 +191,15 @@ mod tests {
             mimic(&[Trajectory { states: vec![0], actions: None }], 1, 1).unwrap_err().to_string(),
             "trajectory 0 has no actions, but the baselines learn the expert's actions"
         );
+        // A region id at or above the number of states: an error, not a wrapped
+        // `max + 1` (usize::MAX) or a table of max-id rows.
+        for (regions, state, region) in [([usize::MAX, 0], 0, usize::MAX), ([1, 2], 1, 2)] {
+            for method in [parameterized_majority, parameterized_stochastic] {
+                let err = method(std::slice::from_ref(&ok), &regions, 2).unwrap_err();
+                assert!(
+                    matches!(err, IrlError::Region { state: s, region: r, n_states: 2 } if s == state && r == region)
+                );
+            }
+        }
     }
 }

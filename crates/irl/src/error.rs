@@ -18,7 +18,7 @@ pub enum IrlError {
     #[error(transparent)]
     Planner(#[from] SolverError),
     /// A [`Config`](crate::Config) field is outside its domain.
-    #[error("{name} = {value} is invalid: {why}")]
+    #[error("{name} = {} is invalid: {why}", mdp_core::shown(*value))]
     Config {
         /// Field name.
         name: &'static str,
@@ -90,10 +90,36 @@ pub enum IrlError {
     /// The baselines of Sec. 5.1 need the expert's actions.
     #[error("trajectory {0} has no actions, but the baselines learn the expert's actions")]
     MissingActions(usize),
+    /// A region id of the parameterized baselines (Sec. 5.1) is not below the number
+    /// of states: there are at most as many regions as states.
+    #[error(
+        "region map: state {state} is in region {region}, expected a region id below {n_states} (the number of states)"
+    )]
+    Region {
+        /// The state whose region is out of range (the first one).
+        state: usize,
+        /// Its region id.
+        region: usize,
+        /// The number of states, `regions.len()`.
+        n_states: usize,
+    },
 }
 
 /// `Result` with [`IrlError`].
 pub type Result<T, E = IrlError> = std::result::Result<T, E>;
+
+/// The largest feature expectation accepted (in absolute value): squares of
+/// differences stay finite, so distances do not overflow.
+pub(crate) const MAX_FEATURE_EXPECTATION: f64 = 1e150;
+
+/// Checks that no entry of `values` exceeds [`MAX_FEATURE_EXPECTATION`] in absolute
+/// value.
+pub(crate) fn check_not_too_large(what: &'static str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|x| x.abs() > MAX_FEATURE_EXPECTATION) {
+        Some(index) => Err(IrlError::TooLarge { what, index, value: values[index], limit: MAX_FEATURE_EXPECTATION }),
+        None => Ok(()),
+    }
+}
 
 /// Checks that every entry of `values` is finite.
 pub(crate) fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {

@@ -8,7 +8,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use mdp_core::dot;
 
-use crate::error::{IrlError, Result, check_finite, check_length};
+use crate::error::{IrlError, Result, check_finite, check_length, check_not_too_large};
 
 /// Width of the primal-dual bracket on the distance, relative to the data scale
 /// `c = max_j ||mu_j - mu_E||_inf`, below which a conic solution is accepted (see the
@@ -43,12 +43,14 @@ fn check_points(mus: &[Vec<f64>], mu_expert: &[f64]) -> Result<usize> {
         return Err(IrlError::Empty("expert feature expectations"));
     }
     check_finite("expert feature expectations", mu_expert)?;
+    check_not_too_large("expert feature expectations", mu_expert)?;
     if mus.is_empty() {
         return Err(IrlError::Empty("set of feature expectations"));
     }
     for mu in mus {
         check_length("feature expectations of a policy", mu, k)?;
         check_finite("feature expectations of a policy", mu)?;
+        check_not_too_large("feature expectations of a policy", mu)?;
     }
     Ok(k)
 }
@@ -253,7 +255,8 @@ pub(crate) fn max_margin_with(
 /// squares and kept if it stays in the simplex and is no farther.
 /// `point` and `distance` are recomputed from the final weights, so the three fields
 /// agree exactly. Errors if the points are empty, of different
-/// lengths or non-finite, or if the solver does not return a certified optimum.
+/// lengths, non-finite or beyond `1e150` in absolute value (where distances would
+/// overflow), or if the solver does not return a certified optimum.
 pub fn closest_point(mus: &[Vec<f64>], mu_expert: &[f64]) -> Result<ClosestPoint> {
     closest_point_with(mus, mu_expert, settings())
 }
@@ -631,6 +634,14 @@ mod tests {
         assert!(matches!(err, IrlError::NonFinite { index: 1, .. }), "{err:?}");
         assert!(matches!(closest_point(&[], &[1.0]), Err(IrlError::Empty(_))));
         assert!(matches!(closest_point(&[vec![1.0]], &[1.0, 2.0]), Err(IrlError::Length { .. })));
+        // Finite points whose distances overflow: an error, not `distance: inf`.
+        let err = closest_point(&[vec![1e300, -1e300], vec![0.0, 0.0]], &[-1e300, 1e300]).unwrap_err();
+        assert!(matches!(err, IrlError::TooLarge { index: 0, .. }), "{err:?}");
+        let err = max_margin(&[vec![0.0, 0.0], vec![0.0, -1e200]], &[1.0, 1.0], None).unwrap_err();
+        assert!(
+            matches!(err, IrlError::TooLarge { what: "feature expectations of a policy", index: 1, .. }),
+            "{err:?}"
+        );
     }
 
     #[test]

@@ -6,7 +6,7 @@ use mdp_core::{
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use solvers::Planner;
 
-use crate::error::{IrlError, Result, check_finite, check_length};
+use crate::error::{IrlError, Result, check_finite, check_length, check_not_too_large};
 use crate::geometry::{caratheodory, closest_point, max_margin};
 
 /// The two versions of step 2 of the algorithm.
@@ -339,24 +339,13 @@ pub fn apprenticeship_observed(
     })
 }
 
-/// The largest `|mu_E|` entry accepted: squares of differences stay finite.
-const MAX_FEATURE_EXPECTATION: f64 = 1e150;
-
 /// Checks `mu_E`: `k` finite entries, none so large that the distances between feature
 /// expectations (sums of squares) overflow (`t = inf` was reported for `mu_E = [1e300,
 /// -1e300]`). Shared by every method.
 pub(crate) fn check_mu_expert(mu_expert: &[f64], k: usize) -> Result<()> {
     check_length("expert feature expectations", mu_expert, k)?;
     check_finite("expert feature expectations", mu_expert)?;
-    match mu_expert.iter().position(|x| x.abs() > MAX_FEATURE_EXPECTATION) {
-        Some(index) => Err(IrlError::TooLarge {
-            what: "expert feature expectations",
-            index,
-            value: mu_expert[index],
-            limit: MAX_FEATURE_EXPECTATION,
-        }),
-        None => Ok(()),
-    }
+    check_not_too_large("expert feature expectations", mu_expert)
 }
 
 /// MDPs with at least this many states get their feature expectations from the

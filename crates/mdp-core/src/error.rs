@@ -223,7 +223,7 @@ pub enum MdpError {
     #[error("trajectory {0} has no actions, but the features depend on the action")]
     MissingActions(usize),
     /// A parameter is outside its domain.
-    #[error("{name} = {value} is invalid: {why}")]
+    #[error("{name} = {} is invalid: {why}", crate::shown(*value))]
     Parameter {
         /// Parameter name.
         name: &'static str,
@@ -239,3 +239,16 @@ pub enum MdpError {
 
 /// `Result` with [`MdpError`].
 pub type Result<T, E = MdpError> = std::result::Result<T, E>;
+
+/// `x` as the error messages of these crates write it: as written (`5`, `2.5`) between
+/// `1e-4` and `1e16`, in exponent form outside (`1e308`), where `{}` would print every
+/// digit (309 of them for `1e308`, 300 zeros for `1e-300`).
+///
+/// ```
+/// assert_eq!(mdp_core::shown(2.5), "2.5");
+/// assert_eq!(mdp_core::shown(1e308), "1e308");
+/// assert_eq!(mdp_core::shown(-3e-7), "-3e-7");
+/// ```
+pub fn shown(x: f64) -> String {
+    if x == 0.0 || (1e-4..1e16).contains(&x.abs()) { format!("{x}") } else { format!("{x:e}") }
+}

@@ -234,7 +234,8 @@ pub fn discounted_visitation(mdp: &TabularMdp, policy: &Policy) -> Result<Vec<f6
     Ok(Evaluator::new(mdp)?.factorize(policy)?.visitation())
 }
 
-/// Exact feature expectations `mu(pi) = E[sum_t gamma^t phi(s_t) | pi]` (Eq. 4).
+/// Exact feature expectations `mu(pi) = E[sum_t gamma^t phi(s_t) | pi]` (Eq. 4), by the
+/// sparse LU at any size (for large MDPs see [`IterativeEvaluator`], crate docs).
 pub fn feature_expectations(mdp: &TabularMdp, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
     check_features(mdp, features)?;
     let d = discounted_visitation(mdp, policy)?;

@@ -17,6 +17,16 @@
 //! the sparsity pattern and the symbolic LU of that matrix once per MDP (it does not
 //! depend on the policy) and refactorises numerically per policy.
 //!
+//! [`feature_expectations`], [`discounted_visitation`], [`policy_values`] and
+//! [`Mixture::feature_expectations`] always take that sparse LU, whatever the size:
+//! fine for thousands of states, but its cost grows faster than the MDP (about
+//! `S^1.5` on the gridworlds; at 256 x 256 it took 273 ms against 32 ms for the
+//! iterative solve, benches in docs/performance.md). For
+//! large MDPs use [`IterativeEvaluator`] (restarted GMRES with an aggregation
+//! multigrid, linear work and memory, each answer certified by its residual:
+//! `set_policy`, then `visitation(tol, warm)` or `values_for(reward_pi, tol, warm)`),
+//! as `irl::mu_expert_exact` and the IRL loop do from 4096 states.
+//!
 //! # Memory of feature maps
 //! [`Features`] stores `phi` densely (`8 k` bytes per state, or per `(state, action)`)
 //! or sparsely as compressed sparse rows ([`Features::sparse_state`]: a `u32` index and
@@ -55,7 +65,7 @@ mod rollout;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use error::{MdpError, Result};
+pub use error::{MdpError, Result, shown};
 pub use evaluation::{
     Certified, Evaluator, ITERATIVE_MAX_ITERATIONS, IterativeEvaluator, PolicySystem, discounted_visitation,
     feature_expectations, features_from_visitation, objective, policy_reward, policy_values,

@@ -73,7 +73,9 @@ pub fn epsilon_horizon(gamma: f64, epsilon: f64) -> Result<usize> {
 /// `s_{t+1} ~ P(. | s_t, a_t)`.
 ///
 /// # Panics
-/// If `policy` and `mdp` disagree on the number of states or of actions.
+/// If `horizon` is 0 (a trajectory has at least one state: [`Trajectory::validate`]
+/// and [`empirical_feature_expectations`] refuse an empty one), or if `policy` and
+/// `mdp` disagree on the number of states or of actions.
 pub fn sample_trajectory<R: Rng + ?Sized>(
     mdp: &TabularMdp,
     policy: &Policy,
@@ -83,6 +85,7 @@ pub fn sample_trajectory<R: Rng + ?Sized>(
     assert_eq!(policy.n_states(), mdp.n_states(), "policy and mdp disagree on the number of states");
     assert_eq!(policy.n_actions(), mdp.n_actions(), "policy and mdp disagree on the number of actions");
     let mut states = Vec::with_capacity(horizon);
+    assert!(horizon > 0, "sample_trajectory: the horizon must be at least 1 step");
     let mut actions = Vec::with_capacity(horizon);
     let mut s = mdp.sample_initial(rng);
     for t in 0..horizon {
@@ -97,6 +100,9 @@ pub fn sample_trajectory<R: Rng + ?Sized>(
 }
 
 /// Samples `count` trajectories of `horizon` steps from one RNG, in order.
+///
+/// # Panics
+/// As [`sample_trajectory`] (with `count > 0`).
 pub fn sample_trajectories<R: Rng + ?Sized>(
     mdp: &TabularMdp,
     policy: &Policy,
@@ -110,6 +116,9 @@ pub fn sample_trajectories<R: Rng + ?Sized>(
 impl Mixture {
     /// Samples a trajectory of the mixture: the component is drawn once, at the start,
     /// and followed for the whole trajectory (Sec. 2). Returns the component index too.
+    ///
+    /// # Panics
+    /// As [`sample_trajectory`].
     pub fn sample_trajectory<R: Rng + ?Sized>(
         &self,
         mdp: &TabularMdp,

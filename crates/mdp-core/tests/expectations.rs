@@ -146,3 +146,13 @@ fn state_action_features_weight_the_policy() {
     let mu = feature_expectations(&mdp, &features, &policy).unwrap();
     assert!((mu[0] - 0.5).abs() < 1e-12 && (mu[1] - 1.5).abs() < 1e-12, "{mu:?}");
 }
+
+/// A zero horizon is refused at once: the empty trajectory it would give is one that
+/// `Trajectory::validate` and Eq. 5's estimate refuse.
+#[test]
+#[should_panic(expected = "the horizon must be at least 1 step")]
+fn a_zero_horizon_is_refused() {
+    let mdp = random_mdp(1, 3, 2, 0.9);
+    let policy = Policy::deterministic(vec![0; 3], 2).unwrap();
+    mdp_core::sample_trajectory(&mdp, &policy, 0, &mut StdRng::seed_from_u64(0));
+}

@@ -159,7 +159,7 @@ pub enum SolverError {
     #[error(transparent)]
     Mdp(#[from] MdpError),
     /// A tolerance or iteration limit is invalid.
-    #[error("{name} = {value} is invalid: {why}")]
+    #[error("{name} = {} is invalid: {why}", mdp_core::shown(*value))]
     Config {
         /// Parameter name.
         name: &'static str,

@@ -182,6 +182,13 @@ impl Planner for PolicyIteration {
         }
         with_terms!(reward, |terms| self.solve(mdp, reward, terms, scale, warm_start))
     }
+
+    /// Binds nothing (each plan builds its own evaluator), but checks the config at
+    /// once, as [`ValueIteration`](crate::ValueIteration)'s does.
+    fn prepare<'a>(&'a self, mdp: &'a TabularMdp) -> Result<Box<dyn crate::PreparedPlanner + 'a>> {
+        self.validate()?;
+        Ok(Box::new(crate::Unprepared { planner: self, mdp }))
+    }
 }
 
 #[cfg(test)]
@@ -230,6 +237,8 @@ mod tests {
     fn inputs_are_checked() {
         let (mdp, reward) = tie();
         assert!(matches!(PolicyIteration { max_iterations: 0 }.validate(), Err(SolverError::Config { .. })));
+        // prepare checks it too, before any plan.
+        assert!(matches!(PolicyIteration { max_iterations: 0 }.prepare(&mdp), Err(SolverError::Config { .. })));
         let err = PolicyIteration::default().plan(&mdp, &reward, Some(&[1.0, 2.0, 3.0])).unwrap_err();
         assert_eq!(
             err,

@@ -506,7 +506,13 @@ mod tests {
         let nan = Reward::State(vec![f64::NAN, 0.0, 0.0]);
         assert!(matches!(vi.plan(&mdp, &nan, None), Err(SolverError::NonFinite { what: "reward", index: 0, .. })));
         let huge = Reward::State(vec![f64::MAX, 0.0, 0.0]);
-        assert!(matches!(vi.plan(&mdp, &huge, None), Err(SolverError::Config { name: "max |reward|", .. })));
+        let err = vi.plan(&mdp, &huge, None).unwrap_err();
+        assert!(matches!(err, SolverError::Config { name: "max |reward|", .. }));
+        // The value in exponent form, not its 309 digits.
+        assert_eq!(
+            err.to_string(),
+            "max |reward| = 1.7976931348623157e308 is invalid: the value scale max |reward| / (1 - gamma) overflows"
+        );
     }
 
     #[test]
