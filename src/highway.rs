@@ -75,7 +75,6 @@ struct LearnArgs {
     seed: u64,
 }
 
-/// Runs `apprentice highway ...`.
 impl HighwayArgs {
     /// Whether this is `highway drive`, which ends on SIGTERM, SIGHUP or SIGINT by
     /// saving the drive (its own signal handling).
@@ -84,6 +83,7 @@ impl HighwayArgs {
     }
 }
 
+/// Runs `apprentice highway ...`.
 pub fn run(args: &HighwayArgs) -> Result<(), Failure> {
     match &args.command {
         HighwayCommand::Drive(args) => drive(args),

@@ -12,6 +12,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
         // `write_through` cleared the name: created exclusively, a link put there since
         // makes it fail instead of being followed.
         let mut file = std::fs::OpenOptions::new().write(true).create_new(true).open(tmp)?;
+        if_dying_remove(tmp);
         file.write_all(bytes)?;
         file.sync_all()
     })
@@ -35,8 +36,7 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
             let (stem, extension) = parts(&target)?;
             // Not in the special file's directory (`/dev`), nor under a guessable name in
             // the shared temp dir, where a planted link would be followed.
-            let private = private_dir()?;
-            let _pending = Pending::new(&private);
+            let (private, _pending) = Pending::private_dir()?;
             let tmp = private.join(format!("{stem}{extension}"));
             let result = write(&tmp).and_then(|()| {
                 let mut into = std::fs::OpenOptions::new().append(true).open(&target)?;
@@ -70,6 +70,10 @@ pub fn write_through<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) 
 /// signal removes ([`remove_temporaries_on_signals`]).
 static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
+/// Set by the signal watcher before it removes the listed paths: a file created after
+/// that removal is removed by its writer ([`if_dying_remove`]).
+static DYING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// A temporary path listed in [`PENDING`] while it lives; dropped, it is taken off the
 /// list (after the rename, or after its removal on an error).
 struct Pending(PathBuf);
@@ -78,6 +82,15 @@ impl Pending {
     fn new(path: &Path) -> Pending {
         pending().push(path.to_owned());
         Pending(path.to_owned())
+    }
+
+    /// A new [`private_dir`], listed as it is created (under the list's lock, so that
+    /// the watcher cannot run in between and leave it).
+    fn private_dir() -> io::Result<(PathBuf, Pending)> {
+        let mut list = pending();
+        let dir = private_dir()?;
+        list.push(dir.clone());
+        Ok((dir.clone(), Pending(dir)))
     }
 }
 
@@ -95,25 +108,55 @@ fn pending() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
     PENDING.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+/// Called by a writer right after it creates the temporary file `path`: if the watcher
+/// has begun its removal (which this file may have missed), removes the file and waits
+/// for the end. Either the file was created before the watcher set [`DYING`], then the
+/// watcher's removal (which comes after) finds it, or this check sees the flag.
+fn if_dying_remove(path: &Path) {
+    if DYING.load(std::sync::atomic::Ordering::SeqCst) {
+        let _ = std::fs::remove_file(path);
+        loop {
+            std::thread::park();
+        }
+    }
+}
+
 /// From now on, SIGTERM, SIGINT or SIGHUP arriving during a write removes its temporary
 /// file (or private directory) before the process ends, so that no partial file is left
 /// beside `--out`; the process then ends by the signal, as it would have without this.
-/// A signal the process was started with ignored (SIGINT for a background job) stays
-/// ignored. A watcher thread does the work (no code runs in the signal handler); it holds
-/// the list from the removal to the end, so no write starts or finishes in between.
-/// Not for `highway drive`, which ends on these signals by saving the drive.
+/// A write that is past its rename is not undone: the new file is whole.
+///
+/// A signal the process was started with ignored (SIGINT for a background job, SIGHUP
+/// under `nohup`) stays ignored: that is read from `/proc/self/status`; where it cannot
+/// be (not Linux), only SIGTERM is caught. A watcher thread does the work (no code runs
+/// in the signal handler): it sets a "dying" flag, takes the list's lock (no write is
+/// listed or unlisted after that), removes the listed paths, does so again a moment
+/// later (for a directory a writer was filling), and re-raises the signal with its
+/// default action. Not for `highway drive`, which ends on these signals by saving the
+/// drive.
 #[cfg(unix)]
 pub fn remove_temporaries_on_signals() -> io::Result<()> {
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
-    let caught: Vec<i32> = [SIGTERM, SIGINT, SIGHUP].into_iter().filter(|&s| !ignored_at_start(s)).collect();
+    let ignored = ignored_at_start();
+    let caught: Vec<i32> = match ignored {
+        Some(mask) => [SIGTERM, SIGINT, SIGHUP].into_iter().filter(|&s| mask >> (s - 1) & 1 == 0).collect(),
+        None => vec![SIGTERM],
+    };
     let mut signals = signal_hook::iterator::Signals::new(&caught)?;
     std::thread::Builder::new().name("signals".into()).spawn(move || {
         if let Some(signal) = signals.forever().next() {
+            DYING.store(true, std::sync::atomic::Ordering::SeqCst);
             let list = pending();
-            for path in list.iter() {
-                let _ = if path.is_dir() { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) };
-            }
-            // Resets the handler and raises the signal again; `exit` only if that fails.
+            let remove = || {
+                for path in list.iter() {
+                    let _ = if path.is_dir() { std::fs::remove_dir_all(path) } else { std::fs::remove_file(path) };
+                }
+            };
+            remove();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            remove();
+            // For these three signals this resets the default action and raises the
+            // signal, which ends the process (it aborts if it cannot); it does not return.
             let _ = signal_hook::low_level::emulate_default_handler(signal);
             std::process::exit(128 + signal);
         }
@@ -127,14 +170,12 @@ pub fn remove_temporaries_on_signals() -> io::Result<()> {
     Ok(())
 }
 
-/// Whether `signal` was ignored when the process started, from the `SigIgn` mask of
-/// `/proc/self/status` (Linux); elsewhere taken as not ignored.
+/// The mask of the signals ignored when the process started (bit `n - 1` for signal
+/// `n`), from the `SigIgn` line of `/proc/self/status`; `None` where that cannot be read.
 #[cfg(unix)]
-fn ignored_at_start(signal: i32) -> bool {
-    let Ok(status) = std::fs::read_to_string("/proc/self/status") else { return false };
-    let mask =
-        status.lines().find_map(|l| l.strip_prefix("SigIgn:")).and_then(|m| u64::from_str_radix(m.trim(), 16).ok());
-    mask.is_some_and(|m| (1..=64).contains(&signal) && m >> (signal - 1) & 1 == 1)
+fn ignored_at_start() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status.lines().find_map(|l| l.strip_prefix("SigIgn:")).and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
 }
 
 /// Removes whatever is at the temporary name `path` (a leftover of a crashed run with
@@ -264,6 +305,7 @@ pub fn check_writable(out: &Path) -> Result<(), String> {
             clear(&tmp).map_err(refused)?;
             let _pending = Pending::new(&tmp);
             std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(refused)?;
+            if_dying_remove(&tmp);
             std::fs::remove_file(&tmp).map_err(refused)
         }
     }

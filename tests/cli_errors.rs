@@ -284,14 +284,50 @@ fn sample_never_replaces_its_input() {
     assert_eq!(std::fs::read(&mdp).unwrap(), before);
 }
 
-/// SIGTERM while `sample` writes its file removes the partial temporary file beside
-/// `--out`, keeps the old `--out`, and ends the process by the signal. The write is
-/// caught in the act: once the temporary file has content the process is stopped
-/// (SIGSTOP), and only if the file is still there is SIGTERM sent, with SIGCONT.
+/// SIGTERM while `sample` writes into a FIFO that nobody reads: the finished file waits
+/// in a private directory of `$TMPDIR` while opening the FIFO blocks, for ever, so the
+/// signal always arrives during the write. The directory is removed and the process
+/// ends by the signal.
+#[cfg(unix)]
+#[test]
+fn a_signal_during_a_write_removes_its_private_directory() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = scratch();
+    let grid = dir.path().join("grid.json");
+    common::run_ok(&["gridworld", "--size", "8", "--macrocell", "4", "--out", grid.to_str().unwrap()]);
+    let tmpdir = dir.path().join("tmp");
+    std::fs::create_dir(&tmpdir).unwrap();
+    let fifo = dir.path().join("demos.fifo");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"))
+        .args(["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "10", "--out", fifo.to_str().unwrap()])
+        .env("TMPDIR", &tmpdir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let entries = || std::fs::read_dir(&tmpdir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>();
+    let written = || entries().iter().any(|d| std::fs::metadata(d.join("demos.fifo")).is_ok_and(|m| m.len() > 0));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !written() {
+        assert!(child.try_wait().unwrap().is_none(), "sample ended without a reader of its FIFO");
+        assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert!(std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
+    assert!(entries().is_empty(), "left behind: {:?}", entries());
+}
+
+/// SIGTERM while `sample` writes a regular file: whatever the moment, no partial
+/// temporary file is left beside `--out`, which holds the old file or the whole new
+/// one. The write is caught in the act where possible: once the temporary file has
+/// content the process is stopped (SIGSTOP), and if the file is still there, SIGTERM is
+/// sent with SIGCONT. (The writer may still finish first: the file is then whole.)
 #[cfg(unix)]
 #[test]
 fn a_signal_during_a_write_leaves_no_partial_file() {
-    use std::os::unix::process::ExitStatusExt;
     let dir = scratch();
     let grid = dir.path().join("grid.json");
     common::run_ok(&["gridworld", "--size", "32", "--macrocell", "8", "--out", grid.to_str().unwrap()]);
@@ -299,8 +335,7 @@ fn a_signal_during_a_write_leaves_no_partial_file() {
     let kill = |signal: &str, pid: u32| {
         assert!(std::process::Command::new("kill").args([signal, &pid.to_string()]).status().unwrap().success());
     };
-    let mut caught = 0;
-    for _ in 0..20 {
+    for _ in 0..5 {
         std::fs::write(&out, "precious").unwrap();
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"))
             .args(["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "5000", "--horizon", "1000"])
@@ -311,32 +346,24 @@ fn a_signal_during_a_write_leaves_no_partial_file() {
             .unwrap();
         let tmp = dir.path().join(format!(".demos.tmp-{}.json", child.id()));
         let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
-        let mut in_the_act = false;
         while child.try_wait().unwrap().is_none() {
             if written() {
                 kill("-STOP", child.id());
-                in_the_act = written();
-                if in_the_act {
+                if written() {
                     kill("-TERM", child.id());
                 }
                 kill("-CONT", child.id());
                 break;
             }
         }
-        let status = child.wait().unwrap();
+        child.wait().unwrap();
         let names: Vec<String> =
             std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
         assert!(names.iter().all(|n| !n.contains(".tmp-")), "a temporary file is left: {names:?}");
-        if in_the_act {
-            assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
-            assert_eq!(std::fs::read_to_string(&out).unwrap(), "precious");
-            caught += 1;
-            if caught == 3 {
-                return;
-            }
-        } else {
-            assert!(status.success(), "{status}");
+        let text = std::fs::read_to_string(&out).unwrap();
+        if text != "precious" {
+            let demos: Value = serde_json::from_str(&text).expect("the new file is whole");
+            assert_eq!(demos["trajectories"].as_array().unwrap().len(), 5000);
         }
     }
-    panic!("the write was caught in the act only {caught} times in 20 runs");
 }

@@ -17,13 +17,14 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("experiments", &["mdp-core", "solvers", "irl", "envs-gridworld", "envs-highway"]),
 ];
 
-/// Each workspace package under `crates/` with the package names of its normal
+/// Each workspace package under `root/crates/` with the package names of its normal
 /// dependencies (not dev or build ones, whatever their target), from `cargo metadata`.
-fn normal_dependencies(metadata: &serde_json::Value) -> BTreeMap<String, Vec<String>> {
+fn normal_dependencies(metadata: &serde_json::Value, root: &str) -> BTreeMap<String, Vec<String>> {
+    let crates = format!("{}/crates/", root.replace('\\', "/").trim_end_matches('/'));
     let mut packages = BTreeMap::new();
     for package in metadata["packages"].as_array().expect("cargo metadata lists packages") {
         let manifest = package["manifest_path"].as_str().unwrap().replace('\\', "/");
-        if !manifest.contains("/crates/") {
+        if !manifest.starts_with(&crates) {
             continue;
         }
         let deps = package["dependencies"]
@@ -49,7 +50,7 @@ fn crates_depend_only_downwards() {
     let metadata: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let allowed: BTreeMap<&str, &[&str]> = ALLOWED.iter().copied().collect();
     let workspace: Vec<&str> = allowed.keys().copied().collect();
-    let packages = normal_dependencies(&metadata);
+    let packages = normal_dependencies(&metadata, env!("CARGO_MANIFEST_DIR"));
     for (name, deps) in &packages {
         let Some(ok) = allowed.get(name.as_str()) else {
             panic!("crates/{name} is not in the layer table of tests/tidy.rs and ARCHITECTURE.md");
@@ -79,8 +80,11 @@ fn the_reading_keeps_normal_dependencies_only() {
             {"name": "experiments", "kind": "dev", "target": null},
             {"name": "envs-highway", "kind": "build", "target": null},
         ],
-    }, {"name": "xtask", "manifest_path": "/w/xtask/Cargo.toml", "dependencies": []}]});
-    let packages = normal_dependencies(&metadata);
+    }, {"name": "xtask", "manifest_path": "/w/xtask/Cargo.toml", "dependencies": []},
+        // A checkout whose own path has a `crates` directory: only `root/crates/` counts.
+        {"name": "apprentice", "manifest_path": "/crates/w/Cargo.toml", "dependencies": []}]});
+    assert!(normal_dependencies(&metadata, "/crates/w").is_empty());
+    let packages = normal_dependencies(&metadata, "/w");
     assert_eq!(packages.len(), 1);
     assert_eq!(packages["solvers"], ["mdp-core", "irl"]);
 }

@@ -91,6 +91,10 @@ fn region_count(regions: &[usize]) -> Result<usize> {
 /// "Parameterized policy stochastic" (Sec. 5.1): in each region (macrocell,
 /// `regions[s]` for state `s`) the empirical frequencies of the expert's actions
 /// there; uniform in regions the expert never visited.
+///
+/// Errors if there is no demonstration, one lacks actions, a state or action is out
+/// of range, `regions` is empty, or a region id is not below `regions.len()` (the
+/// number of states: [`IrlError::Region`]).
 pub fn parameterized_stochastic(demonstrations: &[Trajectory], regions: &[usize], n_actions: usize) -> Result<Policy> {
     let n_regions = region_count(regions)?;
     let counts = action_counts(demonstrations, |s| regions[s], n_regions, regions.len(), n_actions)?;
@@ -108,6 +112,8 @@ pub fn parameterized_stochastic(demonstrations: &[Trajectory], regions: &[usize]
 /// "Parameterized policy majority vote" (Sec. 5.1): in each region the expert's most
 /// frequent action there (ties to the lowest index), deterministically; uniform in
 /// regions the expert never visited.
+///
+/// Errors as [`parameterized_stochastic`].
 pub fn parameterized_majority(demonstrations: &[Trajectory], regions: &[usize], n_actions: usize) -> Result<Policy> {
     let n_regions = region_count(regions)?;
     let counts = action_counts(demonstrations, |s| regions[s], n_regions, regions.len(), n_actions)?;
