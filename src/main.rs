@@ -128,7 +128,8 @@ struct GridworldArgs {
     /// Cells per side.
     #[arg(long, default_value_t = 128, allow_hyphen_values = true)]
     size: usize,
-    /// Cells per macrocell side (one feature per macrocell).
+    /// Cells per macrocell side (one feature per macrocell; if it does not divide --size,
+    /// the last row and column of macrocells are narrower).
     #[arg(long, default_value_t = 16, allow_hyphen_values = true)]
     macrocell: usize,
     /// Probability that an action fails and a uniformly random compass move happens.

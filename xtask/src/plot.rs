@@ -125,7 +125,7 @@ fn write_both(dir: &Path, name: &str, axes: &Axes, curves: &[Curve]) -> Result<(
 }
 
 /// One curve per name, from rows given as `(method, x, mean, stderr)`.
-fn curves(names: &[&str], rows: impl Iterator<Item = (&'static str, f64, f64, f64)> + Clone) -> Vec<Curve> {
+fn curves<'a>(names: &[&str], rows: impl Iterator<Item = (&'a str, f64, f64, f64)> + Clone) -> Vec<Curve> {
     names
         .iter()
         .zip(COLORS)
@@ -139,7 +139,7 @@ fn curves(names: &[&str], rows: impl Iterator<Item = (&'static str, f64, f64, f6
 
 /// Figure 3: distance to the expert's feature expectations against iterations.
 pub fn fig3(dir: &Path, rows: &[Fig3Row], config: &Fig3Config) -> Result<(), String> {
-    let points = rows.iter().map(|r| (r.method, r.iteration as f64, r.mean, r.stderr));
+    let points = rows.iter().map(|r| (r.method.as_str(), r.iteration as f64, r.mean, r.stderr));
     let caption = format!("Figure 3: {}x{} gridworld, {} runs, mean and 1 s.e.", config.size, config.size, config.runs);
     let axes = Axes {
         caption: &caption,
@@ -153,7 +153,7 @@ pub fn fig3(dir: &Path, rows: &[Fig3Row], config: &Fig3Config) -> Result<(), Str
 /// Figure 4: performance against the number of trajectories (log scale); the six
 /// curves of the paper (the mixtures' values are in the CSV only).
 pub fn fig4(dir: &Path, rows: &[Fig4Row], config: &Fig4Config) -> Result<(), String> {
-    let points = rows.iter().map(|r| (r.method, r.m as f64, r.mean, r.stderr));
+    let points = rows.iter().map(|r| (r.method.as_str(), r.m as f64, r.mean, r.stderr));
     let caption =
         format!("Figure 4: {}x{} gridworld, {} instances, mean and 1 s.e.", config.size, config.size, config.instances);
     let axes = Axes {
@@ -167,7 +167,7 @@ pub fn fig4(dir: &Path, rows: &[Fig4Row], config: &Fig4Config) -> Result<(), Str
 
 /// Figure 4 extended: the expert and the methods beyond the paper, same axes.
 pub fn fig4_methods(dir: &Path, rows: &[Fig4Row], config: &Fig4MethodsConfig) -> Result<(), String> {
-    let points = rows.iter().map(|r| (r.method, r.m as f64, r.mean, r.stderr));
+    let points = rows.iter().map(|r| (r.method.as_str(), r.m as f64, r.mean, r.stderr));
     let base = &config.base;
     let caption = format!(
         "Figure 4, other methods: {}x{} gridworld, {} instances, mean and 1 s.e.",

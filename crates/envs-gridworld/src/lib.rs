@@ -78,7 +78,9 @@ pub enum GridworldError {
 pub struct GridworldConfig {
     /// Cells per side (128).
     pub size: usize,
-    /// Cells per macrocell side (16).
+    /// Cells per macrocell side (16). If it does not divide `size`, the last row and
+    /// column of macrocells are narrower (`size mod macrocell` cells):
+    /// [`GridworldConfig::macrocells_per_side`] is `ceil(size / macrocell)`.
     pub macrocell: usize,
     /// Probability that the action fails and a uniformly random compass move happens (0.3).
     pub slip: f64,

@@ -54,7 +54,7 @@ fn maxent_only(config: &TimingConfig) -> Result<MethodTiming, Box<dyn std::error
     let outcome = irl::maxent(mdp, features, &mu_e, &maxent_config)?;
     let seconds = start.elapsed().as_secs_f64();
     Ok(MethodTiming {
-        method: "maxent",
+        method: "maxent".to_owned(),
         seconds,
         iterations: outcome.iterations,
         converged: outcome.converged,

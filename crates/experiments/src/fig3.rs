@@ -76,7 +76,7 @@ pub struct Fig3Run {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fig3Row {
     /// `max-margin` or `projection`.
-    pub method: &'static str,
+    pub method: String,
     /// Planner calls made.
     pub iteration: usize,
     /// Mean `(1 - gamma) t` over the runs.
@@ -133,7 +133,7 @@ pub fn summarize(config: &Fig3Config, runs: &[Fig3Run]) -> Vec<Fig3Row> {
                 })
                 .collect();
             let (mean, stderr) = mean_stderr(&values);
-            rows.push(Fig3Row { method, iteration, mean, stderr, runs: values.len() });
+            rows.push(Fig3Row { method: method.to_owned(), iteration, mean, stderr, runs: values.len() });
         }
     }
     rows
@@ -165,5 +165,10 @@ mod tests {
         assert!((a.max_margin[1] - a.projection[1]).abs() < 1e-6 * a.max_margin[0]);
         let parallel = run_all(&config).unwrap();
         assert_eq!(parallel[1].projection, a.projection);
+        // Rows read back from text that does not outlive them (a file's contents).
+        let rows = summarize(&config, &parallel);
+        let text: String = serde_json::to_string(&rows).unwrap();
+        let read: Vec<Fig3Row> = serde_json::from_str(&text).unwrap();
+        assert_eq!(read, rows);
     }
 }

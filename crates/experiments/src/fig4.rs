@@ -150,7 +150,7 @@ pub struct Fig4Run {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fig4Row {
     /// A name of [`METHODS`].
-    pub method: &'static str,
+    pub method: String,
     /// Number of trajectories.
     pub m: usize,
     /// Mean performance over the instances.
@@ -249,7 +249,7 @@ pub fn summarize(config: &Fig4Config, runs: &[Fig4Run]) -> Vec<Fig4Row> {
             let values: Vec<f64> =
                 runs.iter().filter_map(|r| r.points.iter().find(|p| p.m == m).map(|p| p.values[index])).collect();
             let (mean, stderr) = mean_stderr(&values);
-            rows.push(Fig4Row { method, m, mean, stderr, instances: values.len() });
+            rows.push(Fig4Row { method: method.to_string(), m, mean, stderr, instances: values.len() });
         }
     }
     rows

@@ -164,7 +164,7 @@ pub fn summarize(config: &Fig4MethodsConfig, runs: &[Fig4MethodsRun]) -> Vec<Fig
             let values: Vec<f64> =
                 runs.iter().filter_map(|r| r.points.iter().find(|p| p.m == m).map(|p| p.values[index])).collect();
             let (mean, stderr) = mean_stderr(&values);
-            rows.push(Fig4Row { method, m, mean, stderr, instances: values.len() });
+            rows.push(Fig4Row { method: method.to_string(), m, mean, stderr, instances: values.len() });
         }
     }
     rows
@@ -210,7 +210,7 @@ impl TimingConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MethodTiming {
     /// `projection`, `max-margin`, `lpal`, `mwal` or `maxent`.
-    pub method: &'static str,
+    pub method: String,
     /// Wall time of the run, from `mu_E` to the output policy or mixture, in seconds.
     pub seconds: f64,
     /// Planner calls (projection, max-margin, MWAL), interior-point iterations (LPAL)
@@ -242,10 +242,17 @@ pub fn time_per_run(config: &TimingConfig) -> Result<Vec<MethodTiming>> {
     let expert_performance = scale * dot(w_star, &mu_e);
     let planner = solvers::ValueIteration::default();
     let mut timings = Vec::new();
-    let mut record = |method, start: Instant, iterations, converged, point: &[f64]| {
+    let mut record = |method: &str, start: Instant, iterations, converged, point: &[f64]| {
         let seconds = start.elapsed().as_secs_f64();
         let performance = scale * dot(w_star, point);
-        timings.push(MethodTiming { method, seconds, iterations, converged, performance, expert_performance });
+        timings.push(MethodTiming {
+            method: method.to_owned(),
+            seconds,
+            iterations,
+            converged,
+            performance,
+            expert_performance,
+        });
     };
     for (name, method) in [("projection", Method::Projection), ("max-margin", Method::MaxMargin)] {
         let start = Instant::now();
@@ -331,7 +338,7 @@ mod tests {
             maxent_iterations: 20,
         };
         let timings = time_per_run(&config).unwrap();
-        let names: Vec<&str> = timings.iter().map(|t| t.method).collect();
+        let names: Vec<&str> = timings.iter().map(|t| t.method.as_str()).collect();
         assert_eq!(names, ["projection", "max-margin", "lpal", "mwal", "maxent"]);
         for t in &timings {
             assert!(t.seconds >= 0.0 && t.performance <= t.expert_performance + 1e-9, "{t:?}");

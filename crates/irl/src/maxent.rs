@@ -104,15 +104,16 @@ impl MaxEntConfig {
                 why: "expected a finite non-negative distance",
             });
         }
-        check_soft_tolerance(self.soft_tolerance)
+        check_soft_tolerance("soft_tolerance", self.soft_tolerance)
     }
 }
 
-fn check_soft_tolerance(value: f64) -> Result<()> {
+/// Checks a soft-planning tolerance; `name` is what the caller calls it.
+fn check_soft_tolerance(name: &'static str, value: f64) -> Result<()> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(IrlError::Config { name: "soft_tolerance", value, why: "expected a finite positive number" })
+        Err(IrlError::Config { name, value, why: "expected a finite positive number" })
     }
 }
 
@@ -149,7 +150,7 @@ pub struct SoftPlan {
 /// Errors if the reward or the warm start do not fit `mdp`, or with
 /// [`SolverError::NotConverged`] after [`SOFT_MAX_ITERATIONS`] steps.
 pub fn soft_plan(mdp: &TabularMdp, reward: &Reward, tolerance: f64, warm_start: Option<&[f64]>) -> Result<SoftPlan> {
-    check_soft_tolerance(tolerance)?;
+    check_soft_tolerance("tolerance", tolerance)?;
     let mut evaluator = SoftEvaluator::new(mdp)?;
     soft_solve(&mut evaluator, reward, tolerance, warm_start)?.into_plan(&mut evaluator, None)
 }
@@ -480,7 +481,7 @@ mod tests {
         assert!((plan.values[0] - v).abs() < 1e-10, "{} vs {v}", plan.values[0]);
         let p1 = 1f64.exp() / (1.0 + 1f64.exp());
         assert!((plan.policy.probability(0, 1) - p1).abs() < 1e-10);
-        assert!(matches!(soft_plan(&mdp, &reward, 0.0, None), Err(IrlError::Config { .. })));
+        assert!(matches!(soft_plan(&mdp, &reward, 0.0, None), Err(IrlError::Config { name: "tolerance", .. })));
     }
 
     /// The 64x64 gridworld with 8x8 macrocells: 4096 states, the smallest MDP on the
