@@ -284,6 +284,23 @@ fn sample_never_replaces_its_input() {
     assert_eq!(std::fs::read(&mdp).unwrap(), before);
 }
 
+/// `apprentice ARGS...` started with its output discarded, and `TMPDIR` set if given.
+#[cfg(unix)]
+fn spawn_quiet(args: &[&str], tmpdir: Option<&std::path::Path>) -> std::process::Child {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"));
+    command.args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+    if let Some(dir) = tmpdir {
+        command.env("TMPDIR", dir);
+    }
+    command.spawn().unwrap()
+}
+
+/// Sends `signal` (`-TERM`, `-STOP`, ...) to `pid` with kill(1).
+#[cfg(unix)]
+fn kill(signal: &str, pid: u32) {
+    assert!(std::process::Command::new("kill").args([signal, &pid.to_string()]).status().unwrap().success());
+}
+
 /// SIGTERM while `sample` writes into a FIFO that nobody reads: the finished file waits
 /// in a private directory of `$TMPDIR` while opening the FIFO blocks, for ever, so the
 /// signal always arrives during the write. The directory is removed and the process
@@ -299,13 +316,10 @@ fn a_signal_during_a_write_removes_its_private_directory() {
     std::fs::create_dir(&tmpdir).unwrap();
     let fifo = dir.path().join("demos.fifo");
     assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"))
-        .args(["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "10", "--out", fifo.to_str().unwrap()])
-        .env("TMPDIR", &tmpdir)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_quiet(
+        &["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "10", "--out", fifo.to_str().unwrap()],
+        Some(&tmpdir),
+    );
     let entries = || std::fs::read_dir(&tmpdir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>();
     let written = || entries().iter().any(|d| std::fs::metadata(d.join("demos.fifo")).is_ok_and(|m| m.len() > 0));
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
@@ -314,7 +328,7 @@ fn a_signal_during_a_write_removes_its_private_directory() {
         assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    assert!(std::process::Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    kill("-TERM", child.id());
     let status = child.wait().unwrap();
     assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
     assert!(entries().is_empty(), "left behind: {:?}", entries());
@@ -332,18 +346,13 @@ fn a_signal_during_a_write_leaves_no_partial_file() {
     let grid = dir.path().join("grid.json");
     common::run_ok(&["gridworld", "--size", "32", "--macrocell", "8", "--out", grid.to_str().unwrap()]);
     let out = dir.path().join("demos.json");
-    let kill = |signal: &str, pid: u32| {
-        assert!(std::process::Command::new("kill").args([signal, &pid.to_string()]).status().unwrap().success());
-    };
+    let (grid, out_path) = (grid.to_str().unwrap(), out.to_str().unwrap());
     for _ in 0..5 {
         std::fs::write(&out, "precious").unwrap();
-        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"))
-            .args(["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "5000", "--horizon", "1000"])
-            .args(["--out", out.to_str().unwrap()])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = spawn_quiet(
+            &["sample", "--mdp", grid, "--trajectories", "5000", "--horizon", "1000", "--out", out_path],
+            None,
+        );
         let tmp = dir.path().join(format!(".demos.tmp-{}.json", child.id()));
         let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
         while child.try_wait().unwrap().is_none() {
