@@ -78,13 +78,22 @@ impl MwalConfig {
 /// explicit [`MwalConfig::iterations`].
 pub const MWAL_MAX_ITERATIONS: usize = 1_000_000;
 
-/// The paper's `T = ceil(9 ln k / (2 ((1 - gamma) epsilon)^2))`, at least 1.
+/// The paper's `T = ceil(9 ln k / (2 ((1 - gamma) epsilon)^2))`, at least 1. Where it
+/// is not a finite number (`gamma = 1`, a tiny or NaN `epsilon`), `usize::MAX`: more
+/// than [`MWAL_MAX_ITERATIONS`], so that [`mwal`] refuses to run it.
 pub fn mwal_iterations(n_features: usize, gamma: f64, epsilon: f64) -> usize {
     let scaled = (1.0 - gamma) * epsilon;
     let t = (9.0 * (n_features as f64).ln() / (2.0 * scaled * scaled)).ceil();
     // An epsilon so small that `t` overflows to infinity saturates at `usize::MAX` (the
-    // cast saturates), rather than falling back to one iteration.
-    if t >= 1.0 { t as usize } else { 1 }
+    // cast saturates), rather than falling back to one iteration; NaN (which the cast
+    // would make 0) goes there too.
+    if t.is_nan() {
+        usize::MAX
+    } else if t >= 1.0 {
+        t as usize
+    } else {
+        1
+    }
 }
 
 /// `4 Delta_T = 4 (sqrt(2 ln k / T) + ln k / T)`: how far below the game value the
@@ -186,6 +195,8 @@ mod tests {
         assert_eq!(mwal_iterations(2, 0.9, 1e-200), usize::MAX);
         assert_eq!(mwal_iterations(2, 0.9, 1e-150), usize::MAX);
         assert_eq!(mwal_iterations(2, 0.9, 1e6), 1);
+        assert_eq!(mwal_iterations(64, 0.99, f64::NAN), usize::MAX);
+        assert_eq!(mwal_iterations(64, f64::NAN, 0.1), usize::MAX);
         // k = 4, T = 200: 4 (sqrt(2 ln 4 / 200) + ln 4 / 200).
         let expected = 4.0 * ((2.0 * 4f64.ln() / 200.0).sqrt() + 4f64.ln() / 200.0);
         assert!((mwal_regret_bound(4, 200) - expected).abs() < 1e-15);
