@@ -295,10 +295,11 @@ fn spawn_quiet(args: &[&str], tmpdir: Option<&std::path::Path>) -> std::process:
     command.spawn().unwrap()
 }
 
-/// Sends `signal` (`-TERM`, `-STOP`, ...) to `pid` with kill(1).
+/// Sends `signal` to the process `pid`.
 #[cfg(unix)]
-fn kill(signal: &str, pid: u32) {
-    assert!(std::process::Command::new("kill").args([signal, &pid.to_string()]).status().unwrap().success());
+fn kill(signal: rustix::process::Signal, pid: u32) {
+    let pid = rustix::process::Pid::from_raw(pid as i32).expect("a child's pid is positive");
+    rustix::process::kill_process(pid, signal).expect("the signal is sent");
 }
 
 /// SIGTERM while `sample` writes into a FIFO that nobody reads: the finished file waits
@@ -328,7 +329,7 @@ fn a_signal_during_a_write_removes_its_private_directory() {
         assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    kill("-TERM", child.id());
+    kill(rustix::process::Signal::TERM, child.id());
     let status = child.wait().unwrap();
     assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
     assert!(entries().is_empty(), "left behind: {:?}", entries());
@@ -357,11 +358,11 @@ fn a_signal_during_a_write_leaves_no_partial_file() {
         let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
         while child.try_wait().unwrap().is_none() {
             if written() {
-                kill("-STOP", child.id());
+                kill(rustix::process::Signal::STOP, child.id());
                 if written() {
-                    kill("-TERM", child.id());
+                    kill(rustix::process::Signal::TERM, child.id());
                 }
-                kill("-CONT", child.id());
+                kill(rustix::process::Signal::CONT, child.id());
                 break;
             }
         }

@@ -1,6 +1,7 @@
 //! The terminal game of `apprentice highway drive`, played through a pseudo-terminal:
 //! `script` (util-linux, in Debian's essential `bsdutils`, so on every machine this
 //! project runs on) gives the game a terminal, and the test types keys into it.
+#![cfg(unix)]
 
 use std::io::{Read, Write};
 use std::path::Path;
@@ -201,7 +202,8 @@ fn processes() -> Vec<(u32, u32, String)> {
 #[test]
 fn sigterm_ends_the_drive_restores_the_terminal_and_saves_the_drive() {
     let dir = tempfile::tempdir().unwrap();
-    for (signal, name, code) in [("-TERM", "SIGTERM", 143), ("-HUP", "SIGHUP", 129)] {
+    use rustix::process::{Pid, Signal, kill_process};
+    for (signal, name, code) in [(Signal::TERM, "SIGTERM", 143), (Signal::HUP, "SIGHUP", 129)] {
         let out = dir.path().join(format!("{name}.json"));
         let mut game = Game::start(&out, &["--seconds", "60"]);
         let pid = apprentice_pid(game.child.id());
@@ -209,8 +211,7 @@ fn sigterm_ends_the_drive_restores_the_terminal_and_saves_the_drive() {
         game.press(b"4");
         game.wait_for("steering to: right");
         std::thread::sleep(Duration::from_millis(400));
-        let status = Command::new("kill").args([signal, &pid.to_string()]).status().unwrap();
-        assert!(status.success());
+        kill_process(Pid::from_raw(pid as i32).expect("a positive pid"), signal).expect("the signal is sent");
         let (status, shown) = game.finish_with_status();
         // Saved, and the exit code a shell gives a process the signal killed.
         assert_eq!(status.code(), Some(code), "{shown}");
