@@ -411,7 +411,7 @@ const SPARSE_MAX_DENSITY: f64 = 0.25;
 /// index from +0, and a zero entry adds +0 or -0, which changes no such sum); the work
 /// of each reward `w . phi` and of each `mu` from a visitation drops from `O(S k)` to
 /// `O(non-zeros)`: on the paper's gridworld (one of 64 features per state) about 1.1 ms
-/// per IRL iteration at 128 x 128 (docs/performance.md).
+/// per IRL iteration at 128 x 128 (docs/performance-log.md).
 fn sparse_if_mostly_zero(features: Features) -> Result<Features, MdpError> {
     let (n, k) = (features.n_states(), features.n_features());
     let nonzero: usize = (0..n).map(|s| features.row(s, 0).iter().count()).sum();

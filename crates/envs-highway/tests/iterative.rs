@@ -6,7 +6,7 @@
 //! rough values solve (to `1e-2`, uncapped: the tolerance of value iteration's Newton
 //! steps until they were loosened to 0.15, so stricter than theirs now) must also
 //! converge without it. A W-cycle that over-corrected on every level fails this
-//! test: a rough values solve ran into the fallback (docs/performance.md).
+//! test: a rough values solve ran into the fallback (docs/performance-log.md).
 
 use envs_highway::{HighwayConfig, HighwayMdp};
 use mdp_core::{Evaluator, IterativeEvaluator, policy_reward};

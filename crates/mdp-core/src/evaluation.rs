@@ -448,7 +448,7 @@ impl<'m> IterativeEvaluator<'m> {
     /// rather than a job injected from outside and waited for (with value iteration's
     /// sweeps moved likewise, the 30 projection iterations of the 512 x 512 gridworld
     /// took 27.6 s instead of 31.8 s, and those of the million-state run 136 s instead of
-    /// 151 s; docs/performance.md). A helper task spins on `rayon::yield_now` meanwhile
+    /// 151 s; docs/performance-log.md). A helper task spins on `rayon::yield_now` meanwhile
     /// ([`crate::on_pool_with_helper`]), so that the halves, tasks of tens of
     /// microseconds, are taken at once rather than after waking a sleeping worker. The
     /// numbers are the same, only the threads differ.

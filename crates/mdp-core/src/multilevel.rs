@@ -62,7 +62,7 @@ const SWEEPS: usize = 2;
 /// reverse would be upwind). On the 128 x 128 gridworld the IRL loop's 32 visitations
 /// took 404 GMRES iterations with the natural order's two alternating sweeps, 295 with
 /// three downwind ones; in a prototype four took 6-12% fewer iterations than three, for
-/// about the same time (docs/performance.md).
+/// about the same time (docs/performance-log.md).
 const DOWNWIND_SWEEPS: usize = 3;
 /// Level-0 sizes (nodes) below which a visitation solve sweeps level 0 in downwind
 /// order. The order scatters the sweeps' reads of the matrix and of the iterate: where
@@ -76,7 +76,7 @@ const DOWNWIND_MAX_NODES: usize = 1 << 17;
 /// V-cycle) the iterations grew with the number of levels: the IRL loop's visitations
 /// took 24 GMRES iterations at 128 x 128 and about 40 at 1024 x 1024, against 19 and 26
 /// with two (over-correcting every level; 18 at 128 x 128 as below), for a cycle that
-/// costs about 1.3x as much (the levels shrink about 4.5x each; docs/performance.md).
+/// costs about 1.3x as much (the levels shrink about 4.5x each; docs/performance-log.md).
 const COARSE_CYCLES: usize = 2;
 /// The scalings of the finest level's coarse correction on plain aggregation, the
 /// preferred first. Piecewise-constant prolongation undershoots smooth errors: on the
@@ -140,7 +140,7 @@ impl CrossBand {
 /// instructions, not on memory. On the 128 x 128 gridworld (rows of three to five
 /// entries; levels 0 to 2 of the plain hierarchy and level 0 of the smoothed one padded)
 /// the command ran about 13% faster; at 512 x 512, padding level 0 as well gave
-/// no gain and took more memory (docs/performance.md).
+/// no gain and took more memory (docs/performance-log.md).
 ///
 /// Each row holds its entries in the compressed rows' order, then padding (the row's
 /// own column, value 0). Every sum is the same to the last bit: [`fixed_dot`] adds the
@@ -311,12 +311,12 @@ struct Smoothed {
 /// The damping of the prolongation smoother, `omega` above (each row weighted by its
 /// absolute row sum, PyAMG's `weighting='local'`). With 4/3 (PyAMG's default, meant for
 /// its spectral-radius scaling) the million-state run reached policy 0 only after 124 s
-/// instead of about 14 s; 0.8 was no faster than 1 (docs/performance.md).
+/// instead of about 14 s; 0.8 was no faster than 1 (docs/performance-log.md).
 const SMOOTHING_WEIGHT: f64 = 1.0;
 
 /// From this many states the values' systems are solved on the smoothed-aggregation
 /// hierarchy too; below, on plain aggregation (see [`smoothed_for`]). Measured on the
-/// IRL loop (docs/performance.md): at 1024 x 1024 smoothed aggregation takes the rough
+/// IRL loop (docs/performance-log.md): at 1024 x 1024 smoothed aggregation takes the rough
 /// Newton steps of value iteration from 6.2 GMRES iterations to 4.2 on average and,
 /// with the visitations, ten iterations of the loop from 50.0-50.8 s to 44.1-44.8 s; at
 /// 128 x 128 (3.7 Newton steps per plan, 4.1 iterations each on plain aggregation) its
@@ -1388,7 +1388,7 @@ impl Krylov {
 /// gridworld took 0.88 s against 1.005 s, those of 512 x 512 18.2 s against 21.6 s;
 /// from 2^11, which also splits the first coarse level of the gridworld (2752 nodes)
 /// and the vectors of the highway's (6655), 0.87 s against 0.91 s, and `highway learn`
-/// 3.24 s against 3.45 s (docs/performance.md). Without the helper, a join woke a
+/// 3.24 s against 3.45 s (docs/performance-log.md). Without the helper, a join woke a
 /// sleeping worker each time, and 2^17 was best.
 pub(crate) const SPLIT_MIN: usize = 1 << 11;
 
@@ -1396,7 +1396,7 @@ pub(crate) const SPLIT_MIN: usize = 1 << 11;
 /// the halves' block Jacobi weakens the smoother where they are strongly coupled (the
 /// highway's level 0: a third of its entries; the gridworld's: 0.3%). At 2% rather
 /// than 1% the 128 x 128 gridworld's smoothed level 1 (1.4%) splits too: the 30
-/// projection iterations took 0.835-0.845 s against 0.86-0.875 s (docs/performance.md).
+/// projection iterations took 0.835-0.845 s against 0.86-0.875 s (docs/performance-log.md).
 const SPLIT_MAX_CROSSING: f64 = 0.02;
 
 /// `out[i] = f(i)` for every `i`, on two halves when `out` is long.

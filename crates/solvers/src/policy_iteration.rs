@@ -141,7 +141,7 @@ impl<'m> PolicyEvaluator<'m> {
     /// warm start close to `V*` (value iteration's, in [`crate::optimal_plan`]) leaves the
     /// first evaluation little to do: on the 128 x 128 gridworld the expert's policy
     /// iteration took 8-13 ms instead of 21-26 ms, the same policies on the 60 worlds of
-    /// Figures 3 and 4 (docs/performance.md).
+    /// Figures 3 and 4 (docs/performance-log.md).
     fn new(mdp: &'m TabularMdp, warm: Option<&[f64]>) -> Result<Self> {
         Ok(if mdp.n_states() >= ACCELERATION_MIN_STATES {
             let last = warm.map(<[f64]>::to_vec);

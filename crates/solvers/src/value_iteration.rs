@@ -155,14 +155,14 @@ impl ValueIteration {
 /// Relative accuracy of the rough Newton steps of an accelerated run. With `1e-2`, the
 /// IRL loop's 30 plans at 128 x 128 took 116 steps of 4.1 GMRES iterations (2181
 /// sweeps); with `0.15`, 124 steps of 2.5 (2343 sweeps), and the whole run 0.75 s
-/// instead of 0.86 s (docs/performance.md).
+/// instead of 0.86 s (docs/performance-log.md).
 const CORRECTION_TOLERANCE: f64 = 0.15;
 /// Sweeps between two Newton steps of an accelerated run.
 const CORRECTION_EVERY: usize = 16;
 /// Most GMRES iterations of one Newton step; it is not certified (the stopping rule
 /// certifies the plan) and stops there. On the 128 x 128 gridworld the steps take about
 /// 2.5 (with the W-cycle); on the highway MDP a few took hundreds (at `1e-2`), and were
-/// better cut short (docs/performance.md).
+/// better cut short (docs/performance-log.md).
 const CORRECTION_MAX_ITERATIONS: usize = 15;
 
 /// MDPs with fewer states are solved by sweeps alone (the multigrid does not pay), and
