@@ -64,8 +64,9 @@ impl Lane {
 }
 
 /// The simulator's constants. The defaults are the paper's where Sec. 5.2 gives them
-/// (25 m/s, 10 Hz, three lanes and two shoulders, features from -7 to +2 car lengths,
-/// discount 0.99 as in the gridworld) and ours otherwise; `docs/highway.md` says why.
+/// (25 m/s, 10 Hz, three lanes and two shoulders, features from -7 to +2 car lengths)
+/// and ours otherwise, among them the discount 0.99 (Sec. 5.2 gives none; the
+/// gridworld's); `docs/highway.md` says why.
 ///
 /// Distances are exact multiples of the *step*, the distance our car gains on the
 /// traffic in one tick, `(speed - traffic_speed) / hz` (1 m by default). A car length

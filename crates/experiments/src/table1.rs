@@ -23,6 +23,15 @@
 //!
 //! Table 1's numbers are feature expectations scaled by `1 - gamma`, so each is a
 //! discounted fraction of time in `[0, 1]`, and the five lane features sum to 1.
+//!
+//! # The paper's `mu_hat_E` column
+//! Every entry of the paper's `mu_hat_E` rows is within `5e-5` of a multiple of
+//! `1/1200` (`0.1325 = 159/1200`, `0.4667 = 560/1200`, ...; docs/highway.md): most
+//! likely the plain, undiscounted fraction of the demonstration's 1200 ticks, not Eq.
+//! 5's discounted sum. Ours learns from Eq. 5, as the paper's method says, so each row
+//! also carries that plain fraction of its demonstration ([`Table1Row::expert_share`]),
+//! the number to set beside the paper's column. The paper's learned rows are not such
+//! multiples (they are Monte Carlo estimates) and say nothing of their discounting.
 
 use envs_highway::{Highway, HighwayConfig, HighwayMdp, Lane, Style};
 use irl::{Iteration, Method, Outcome};
@@ -193,8 +202,11 @@ pub struct Learned {
 pub struct Table1Row {
     /// The style's name ([`Style::name`]).
     pub style: String,
-    /// `(1 - gamma) mu_hat_E` from the demonstration.
+    /// `(1 - gamma) mu_hat_E` from the demonstration (Eq. 5): what the learner matches.
     pub expert: Columns,
+    /// The demonstration's undiscounted fraction of ticks, `(1 / samples) sum_t
+    /// phi(s_t)`: what the paper's `mu_hat_E` column appears to be (module docs).
+    pub expert_share: Columns,
     /// `(1 - gamma) mu(pi~)` of the picked output, by Monte Carlo in the simulator.
     pub learned: Columns,
     /// The weights of the reward the picked policy was planned for (`||w||_2 = 1`
@@ -394,7 +406,12 @@ pub fn run(world: &HighwayMdp, config: &Table1Config, style: Style) -> Result<St
     }
     let started = std::time::Instant::now();
     let index = Style::ALL.iter().position(|&s| s == style).expect("a style") as u64;
-    let (demonstration, _) = demonstrate(world, style, config.samples, run_seed(config.seed, index))?;
+    let (demonstration, tick_features) = demonstrate(world, style, config.samples, run_seed(config.seed, index))?;
+    let mut share = vec![0.0; world.config().n_features()];
+    for phi in &tick_features {
+        share.iter_mut().zip(phi).for_each(|(a, f)| *a += f);
+    }
+    share.iter_mut().for_each(|a| *a /= tick_features.len() as f64);
     let learned = learn(world, std::slice::from_ref(&demonstration), config)?;
     let expert_policy = style_policy(world, style)?;
     let expert_exact = irl::mu_expert_exact(world.mdp(), world.features(), &expert_policy)?;
@@ -405,6 +422,7 @@ pub fn run(world: &HighwayMdp, config: &Table1Config, style: Style) -> Result<St
     let row = Table1Row {
         style: style.name().to_owned(),
         expert: scaled(&learned.mu_expert),
+        expert_share: Columns::of(world.config(), &share),
         learned: scaled(&learned.mu_monte_carlo),
         weights: Columns::of(world.config(), &learned.weights),
         expert_exact: scaled(&expert_exact),
@@ -521,6 +539,20 @@ mod tests {
         // 400 drives is 0.098; truncation after 459 ticks adds 0.01.
         let bound = ((2.0f64 / 1e-6).ln() / 800.0).sqrt() + 0.01;
         assert!(a.learned.max_gap(&a.learned_exact) <= bound, "{:?} vs {:?}", a.learned, a.learned_exact);
+        // The plain share of ticks: whole numbers of ticks, the lanes summing to 1, and
+        // the same as the MDP's features averaged along the demonstration's states.
+        let ticks = a.expert_share.values().map(|v| v * config.samples as f64);
+        assert!(ticks.iter().all(|t| (t - t.round()).abs() < 1e-9), "{ticks:?}");
+        assert!((ticks[1..].iter().sum::<f64>() - config.samples as f64).abs() < 1e-9, "{ticks:?}");
+        let index = Style::ALL.iter().position(|&s| s == Style::RightLaneNice).unwrap() as u64;
+        let (demo, _) =
+            demonstrate(&world, Style::RightLaneNice, config.samples, run_seed(config.seed, index)).unwrap();
+        let mut mean = vec![0.0; config.highway.n_features()];
+        for &s in &demo.states {
+            world.features().row(s, 0).add_scaled_to(&mut mean, 1.0);
+        }
+        let mean: Vec<f64> = mean.iter().map(|m| m / config.samples as f64).collect();
+        assert!(a.expert_share.max_gap(&Columns::of(&config.highway, &mean)) < 1e-12, "{mean:?}");
         let lanes = a.learned.values()[1..].iter().sum::<f64>();
         assert!((lanes - 1.0).abs() < 0.011, "the lane indicators sum to 1 up to truncation: {lanes}");
         assert!(a.expert.right_lane > 0.5 && a.expert.max_gap(&a.learned) <= 0.1, "{a:?}");

@@ -43,7 +43,8 @@ impl Default for Config {
     ///
     /// `epsilon = 0.1` is 0.1% of the largest value `1 / (1 - gamma) = 100` of a
     /// reward bounded by 1 at the paper's `gamma = 0.99` (1e-3 on Fig. 3's rescaled
-    /// axis, which its curves approach within about 30 iterations). Much smaller
+    /// axis; our Figure 3's means after 30 iterations are 1.9e-3 for max-margin and
+    /// 5.8e-3 for projection, docs/figures/fig3.csv). Much smaller
     /// values make the projection method, a Frank-Wolfe step that zig-zags when `mu_E`
     /// is a vertex of the attainable set, use all its iterations.
     fn default() -> Self {

@@ -146,7 +146,8 @@ fn both_methods_converge_on_small_gridworlds() {
 
 #[test]
 fn both_methods_converge_on_a_gridworld_with_value_iteration() {
-    // The planner of the paper's experiments (footnote 8), inexact: its policies are
+    // The planner of the paper's experiments (footnote 8: "an exact MDP solver using
+    // value iteration"), which in floating point stops at a tolerance: its policies are
     // optimal to 1e-6 of max|V|, so mu^(i) need not be a vertex and Lemma 3's
     // coefficient may leave [0, 1] (then it is clipped).
     let world = gridworld(3);

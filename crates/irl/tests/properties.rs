@@ -74,10 +74,11 @@ fn diameter(k: usize, gamma: f64) -> f64 {
 /// The factor by which the proof of Theorem 1 shrinks `t` per iteration while `t >
 /// epsilon`: `sqrt(k) / sqrt(k + (1 - gamma)^2 epsilon^2)`.
 ///
-/// This is the factor that Eq. 17 and the explicit iteration count after it are
-/// consistent with: Lemma 3's last step bounds `||mu^(i+1) - mu_E||` by the diameter
-/// `sqrt(k) / (1 - gamma)`, which gives `sqrt(k)` where Eq. 16 (bounding it by `k /
-/// (1 - gamma)`) has `k`. Eq. 17 as printed has `sqrt(k) / sqrt(k^2 + ...)`, a typo: it
+/// This is the factor of the explicit iteration count after Eq. 17, and a tightening of
+/// the paper's proof: Lemma 3's proof bounds the norms of the points in `M` by `k / (1 -
+/// gamma)` (Eq. 16's factor has `k` where this has `sqrt(k)`); their true bound is the
+/// diameter of `[0, 1 / (1 - gamma)]^k`, `sqrt(k) / (1 - gamma)`, which gives this
+/// factor. Eq. 17 as printed has `sqrt(k) / sqrt(k^2 + ...)`, which does not hold: it
 /// would claim that `t` roughly halves per iteration for `k = 4`.
 fn rho_theorem1(k: usize, gamma: f64, epsilon: f64) -> f64 {
     let k = k as f64;
