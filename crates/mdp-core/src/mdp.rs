@@ -303,11 +303,26 @@ pub(crate) fn check_distribution(what: &'static str, values: &[f64]) -> Result<(
             return Err(MdpError::DistributionEntry { what, index, value });
         }
     }
-    let sum: f64 = values.iter().sum();
+    // Compensated: a plain running sum of 6.4e7 entries of 1/6.4e7 is already 1.1e-9
+    // below 1, and would refuse a valid distribution of that many states.
+    let sum = compensated_sum(values);
     if (sum - 1.0).abs() > SUM_TOLERANCE {
         return Err(MdpError::DistributionSum { what, sum });
     }
     Ok(())
+}
+
+/// `sum(values)` with Neumaier's compensation: the rounding error of each addition is
+/// carried along, so the result is the exact sum's rounding up to about `2 eps` of the
+/// sum of magnitudes, whatever the number of terms.
+fn compensated_sum(values: &[f64]) -> f64 {
+    let (mut sum, mut carry) = (0.0f64, 0.0f64);
+    for &x in values {
+        let t = sum + x;
+        carry += if sum.abs() >= x.abs() { (sum - t) + x } else { (x - t) + sum };
+        sum = t;
+    }
+    sum + carry
 }
 
 /// Orders the entries by `(state, next state, action)`. Files list them state by state
@@ -364,6 +379,25 @@ pub(crate) fn sample_row(p: &[f64], u: f64) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_distribution_is_summed_with_compensation() {
+        // 1 - 1.2e-9, then 2.4e7 entries of 5e-17: each is below half an ulp of the
+        // running sum, so a plain sum stays at 1 - 1.2e-9 and would refuse the exact
+        // total of 1.
+        let mut values = vec![5e-17; 24_000_001];
+        values[0] = 1.0 - 1.2e-9;
+        assert!((values.iter().sum::<f64>() - 1.0).abs() > SUM_TOLERANCE);
+        assert!((compensated_sum(&values) - 1.0).abs() < 1e-15);
+        check_distribution("initial distribution", &values).unwrap();
+        // It still refuses what is not a distribution.
+        values[0] = 1.0 - 3e-9;
+        let err = check_distribution("initial distribution", &values).unwrap_err();
+        assert!(matches!(err, MdpError::DistributionSum { .. }), "{err}");
+        // Large terms first or last, and cancellation.
+        assert_eq!(compensated_sum(&[1.0, 1e100, 1.0, -1e100]).to_bits(), 2.0f64.to_bits());
+        assert_eq!(compensated_sum(&[]).to_bits(), 0.0f64.to_bits());
+    }
 
     fn t(state: usize, action: usize, next_state: usize, probability: f64) -> Transition {
         Transition { state, action, next_state, probability }
