@@ -507,7 +507,7 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     let mut index = 0;
     let mut on_iteration = |it: &irl::Iteration| {
         if !quiet {
-            eprintln!(
+            note!(
                 "policy {index:>3}: (1 - gamma) t = {:.4}  elapsed {:.1} s",
                 (1.0 - config.gamma) * it.t,
                 started.elapsed().as_secs_f64()
@@ -566,7 +566,7 @@ fn render_learned(args: &LearnArgs, world: &HighwayMdp, learned: &table1::Learne
         render::write_gif(&mut bytes, &frames, 10).map_err(internal)?;
         write_atomically(path, &bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
         if !args.json {
-            eprintln!("wrote an animation of the learned driver to {}", path.display());
+            note!("wrote an animation of the learned driver to {}", path.display());
         }
     }
     Ok(())

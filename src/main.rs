@@ -9,6 +9,16 @@ use apprentice::format::{self, FormatError, MdpFile};
 use apprentice::output::write_atomically;
 use clap::{Args, Parser, Subcommand};
 
+/// `eprintln!` that cannot panic: `eprintln!` panics when standard error is gone (a
+/// closed pipe, a full disk, a closed terminal), and a message is not worth a crash;
+/// the exit status still tells.
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 mod highway;
 
 #[derive(Debug, Parser)]
@@ -181,7 +191,7 @@ fn main() -> ExitCode {
             let rendered = e.render().to_string();
             let message = rendered.split("\n\n").next().unwrap_or("error: invalid arguments");
             let joined: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-            eprintln!("{}; see --help", joined.join(" "));
+            note!("{}; see --help", joined.join(" "));
             return ExitCode::from(2);
         }
     };
@@ -397,7 +407,7 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
     let count = trajectories.len();
     let bytes = serde_json::to_vec(&format::demos_to_json(trajectories)).map_err(internal)?;
     write_atomically(&args.out, &bytes).map_err(|e| input(format!("{}: {e}", args.out.display())))?;
-    eprintln!("wrote {count} trajectories of {horizon} steps to {}", args.out.display());
+    note!("wrote {count} trajectories of {horizon} steps to {}", args.out.display());
     Ok(())
 }
 
@@ -501,7 +511,7 @@ fn learn_paper(
     let mut on_iteration = |it: &irl::Iteration| {
         index += 1;
         if !quiet {
-            eprintln!(
+            note!(
                 "policy {:>3}: t = {:.6e}  (1 - gamma) t = {:.6e}  elapsed {:.2} s",
                 index - 1,
                 it.t,

@@ -377,3 +377,40 @@ fn a_signal_during_a_write_leaves_no_partial_file() {
         }
     }
 }
+
+/// Progress and notes go to standard error; when it is gone (a pipe nobody reads, a
+/// full disk) the command still does its work and exits as it would, instead of
+/// panicking in `eprintln!`.
+#[test]
+fn a_gone_standard_error_does_not_crash_a_command() {
+    use std::process::{Command, Stdio};
+    let dir = scratch();
+    let mdp = write(dir.path(), "m.json", &valid().to_string());
+    let out = dir.path().join("t.json");
+    let out = out.to_str().unwrap();
+    let commands: [&[&str]; 2] = [
+        &["learn", "--mdp", &mdp, "--exact-expert", "--epsilon", "0", "--max-iterations", "3"],
+        &["sample", "--mdp", &mdp, "--trajectories", "2", "--seed", "1", "--out", out],
+    ];
+    let bin = env!("CARGO_BIN_EXE_apprentice");
+    for args in commands {
+        // A pipe whose reading end is closed before the command writes: EPIPE.
+        let mut child = Command::new(bin).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        drop(child.stderr.take());
+        let output = child.wait_with_output().unwrap();
+        assert!(output.status.success(), "{args:?}: {:?}", output.status);
+        // /dev/full: ENOSPC.
+        if std::path::Path::new("/dev/full").exists() {
+            let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+            let output = Command::new(bin).args(args).stderr(full).output().unwrap();
+            assert!(output.status.success(), "{args:?}: {:?}", output.status);
+        }
+    }
+    // The learn's summary still reaches standard output, and sample's file is whole.
+    let mut child = Command::new(bin).args(commands[0]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    drop(child.stderr.take());
+    let output = child.wait_with_output().unwrap();
+    assert!(String::from_utf8_lossy(&output.stdout).contains("final t = "), "{output:?}");
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+    assert_eq!(written["trajectories"].as_array().map(Vec::len), Some(2), "{written}");
+}
