@@ -159,6 +159,24 @@ mod tests {
             // (1 - gamma) mu lies in [0, 1]^k, so the scaled distance is at most sqrt(k) = 4.
             assert!(curve.iter().all(|&d| (0.0..=4.0).contains(&d)));
         }
+        // The first point, computed apart: `(1 - gamma) ||mu_E - mu(pi^(0))||_2` with
+        // pi^(0)'s actions drawn as Sec. 3's step 1 says (irl's docs: uniform, from
+        // `StdRng::seed_from_u64(seed)`), both `mu` by the sparse LU.
+        use rand::{RngExt, SeedableRng};
+        let seed = run_seed(config.seed, 1);
+        let world = Gridworld::new(&config.grid(), seed).unwrap();
+        let (mdp, features) = (world.mdp(), world.features());
+        let expert = solvers::optimal_plan(mdp, &features.reward(world.true_weights()).unwrap()).unwrap();
+        let mu_e = mdp_core::feature_expectations(mdp, features, &expert.policy).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let actions = (0..mdp.n_states()).map(|_| rng.random_range(0..mdp.n_actions())).collect();
+        let pi0 = mdp_core::Policy::deterministic(actions, mdp.n_actions()).unwrap();
+        let mu0 = mdp_core::feature_expectations(mdp, features, &pi0).unwrap();
+        let d0 = mu_e.iter().zip(&mu0).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+        for curve in [&a.max_margin, &a.projection] {
+            let expected = (1.0 - mdp.gamma()) * d0;
+            assert!((curve[0] - expected).abs() <= 1e-9 * expected, "{} against {expected}", curve[0]);
+        }
         // Both methods start from the same pi^(0) and take the same first step (to the
         // second-order cone solver's accuracy).
         assert!((a.max_margin[0] - a.projection[0]).abs() < 1e-6 * a.max_margin[0]);

@@ -550,6 +550,29 @@ mod tests {
     }
 
     #[test]
+    fn below_gamma_one_half_the_values_bound_decides() {
+        // The MDP above at gamma = 1/4: V* = (1/3, 4/3). From V = 0, span(T V - V) = 1;
+        // the policy bound gamma span / (1 - gamma) = 1/3 meets the target 1/4 * 1 / (1 -
+        // gamma) = 1/3, but the values bound span / (2 (1 - gamma)) = 2/3 does not
+        // (stopping there would give the shifted values (2/3, 2/3), 2/3 from V*(1)): the
+        // rule must weigh the span by max(gamma, 1/2) and go on.
+        let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+        let mdp =
+            TabularMdp::new(2, 2, 0.25, vec![1.0, 0.0], [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)]).unwrap();
+        let reward = Reward::State(vec![0.0, 1.0]);
+        let target = 0.25 / (1.0 - 0.25);
+        let plan = ValueIteration { tolerance: 0.25, ..ValueIteration::default() }
+            .plan(&mdp, &reward, Some(&[0.0, 0.0]))
+            .unwrap();
+        assert!(plan.iterations > 1, "stopped at the first check: {plan:?}");
+        let v_star = [1.0 / 3.0, 4.0 / 3.0];
+        for (v, exact) in plan.values.iter().zip(v_star) {
+            assert!((v - exact).abs() <= target, "{v} against {exact}");
+        }
+        assert!(plan.suboptimality <= target, "{}", plan.suboptimality);
+    }
+
+    #[test]
     fn a_near_miss_warm_start_is_not_accepted() {
         // Warm start V* + a perturbation that misses the stopping rule by a factor 2: the
         // first check must fail, and the answer still meet the target.
