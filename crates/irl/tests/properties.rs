@@ -185,9 +185,25 @@ struct Problem {
 }
 
 fn problem(log_epsilon: std::ops::RangeInclusive<f64>) -> impl Strategy<Value = Problem> {
-    testing::mdp().prop_flat_map(move |spec| {
+    problem_with(testing::Sizes::default(), log_epsilon)
+}
+
+fn problem_with(sizes: testing::Sizes, log_epsilon: std::ops::RangeInclusive<f64>) -> impl Strategy<Value = Problem> {
+    testing::mdp_with(sizes).prop_flat_map(move |spec| {
         (expert(&spec), log_epsilon.clone(), 0..1000u64, Just(spec))
             .prop_map(|(expert, log_epsilon, seed, spec)| Problem { spec, expert, log_epsilon, seed })
+    })
+}
+
+/// A problem in which the loop has a step to check: at least two actions (with one,
+/// every policy is the expert), and `mu^(0)` farther than `epsilon` from `mu_E` (else
+/// the loop stops before its first planner call). Without these, over half the cases
+/// of `theorem1` and `lemma3` checked no step or one (a mutation audit's count).
+fn stepping_problem(log_epsilon: std::ops::RangeInclusive<f64>) -> impl Strategy<Value = Problem> {
+    let sizes = testing::Sizes { actions: 2..=4, ..testing::Sizes::default() };
+    problem_with(sizes, log_epsilon).prop_filter("mu^(0) within epsilon of mu_E: no step to check", |p| {
+        let b = p.build();
+        learn(&b, &b.mu_expert, Method::Projection, b.epsilon, 0, p.seed).iterations[0].t > b.epsilon
     })
 }
 
@@ -724,7 +740,7 @@ proptest! {
     /// small epsilons, where the count is out of reach (6,912 calls and up) and only
     /// Eq. 17 and the termination are checked.
     #[test]
-    fn theorem1(p in prop_oneof![problem(-1.25..=-0.8), problem(-4.0..=-1.5)]) {
+    fn theorem1(p in prop_oneof![stepping_problem(-1.25..=-0.8), stepping_problem(-4.0..=-1.5)]) {
         check_theorem1(&p)?;
     }
 }
@@ -732,7 +748,7 @@ proptest! {
 proptest! {
     #![proptest_config(testing::config(LEMMA3_CASES))]
     #[test]
-    fn lemma3(p in problem(-4.0..=-2.0)) {
+    fn lemma3(p in stepping_problem(-4.0..=-2.0)) {
         check_lemma3(&p)?;
     }
 }
