@@ -311,6 +311,34 @@ fn solve(args: &SolveArgs) -> Result<(), Failure> {
     }
 }
 
+/// Bytes a gridworld takes per state in `apprentice gridworld`, at least: about half of
+/// the 1.27 KB measured (peak 332 MB for 512 x 512 with --sparse-features, the MDP and
+/// the JSON text it writes), so that only a size that cannot fit is refused.
+const GRIDWORLD_BYTES_PER_STATE: f64 = 600.0;
+
+/// This machine's memory in bytes (`MemTotal` of /proc/meminfo), where it can be read.
+fn machine_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
+}
+
+/// Refuses work that needs more memory than this machine has in all, saying what needs
+/// it, instead of letting an allocation abort the process. Where the machine's memory
+/// cannot be read, nothing is refused.
+fn check_memory(needed: f64, what: impl FnOnce() -> String) -> Result<(), Failure> {
+    match machine_memory() {
+        Some(total) if needed > total => Err(input(format!(
+            "{} needs at least {:.1} GB, more than the {:.1} GB of memory of this machine",
+            what(),
+            needed / 1e9,
+            total / 1e9
+        ))),
+        _ => Ok(()),
+    }
+}
+
 fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
     if let Some(out) = &args.out {
         apprentice::output::check_writable(out).map_err(input)?;
@@ -348,6 +376,10 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
             format::DENSE_FEATURES_MAX,
         )));
     }
+    let states = (config.size * config.size) as f64;
+    check_memory(GRIDWORLD_BYTES_PER_STATE * states, || {
+        format!("--size {}: the gridworld of {} states", config.size, config.size * config.size)
+    })?;
     let world = envs_gridworld::Gridworld::new(&config, args.seed).map_err(input)?;
     let (mdp, features, w) = (world.mdp(), world.features(), Some(world.true_weights()));
     let json = if args.sparse_features {
@@ -428,6 +460,15 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     let file = format::read_mdp(&args.mdp)?;
     let (mdp, features) = (&file.mdp, &file.features);
     let k = features.n_features();
+    // Each iteration keeps its mu and w, k numbers each (LPAL: one iteration).
+    let kept = if matches!(args.method, MethodArg::Lpal) { 1 } else { args.max_iterations.saturating_add(1) };
+    check_memory(16.0 * k as f64 * kept as f64, || {
+        format!(
+            "{}: learning with n_features = {k} and --max-iterations {} (16 bytes per feature per iteration)",
+            args.mdp.display(),
+            args.max_iterations
+        )
+    })?;
     let mu_expert = match &args.demos {
         Some(path) => {
             let trajectories = format::read_demos(path, mdp.n_states(), mdp.n_actions(), k)?;

@@ -171,3 +171,32 @@ fn a_huge_dense_gridworld_is_refused_before_it_is_built() {
     // Bad flags are still reported before the size.
     check_input_error(&["gridworld", "--size", "1024", "--slip", "2", "--out", out], &["--slip 2 is invalid"]);
 }
+
+/// What cannot fit in this machine's memory at all is refused with a message, where
+/// an allocation would abort the process (a black-box review's 200-byte file declaring
+/// `n_features = 2^32 - 1` did; so did `gridworld --size 65535 --sparse-features`).
+#[test]
+fn work_larger_than_the_machine_is_refused_not_aborted() {
+    if !std::path::Path::new("/proc/meminfo").exists() {
+        return; // the check reads the machine's memory there; elsewhere it does not refuse
+    }
+    let dir = scratch();
+    let out = dir.path().join("grid.json");
+    let out = out.to_str().unwrap();
+    // 4.3e9 states: at least 2.5 TB.
+    check_input_error(
+        &["gridworld", "--size", "65535", "--sparse-features", "--out", out],
+        &["--size 65535", "4294836225 states", "GB of memory of this machine"],
+    );
+    assert!(!std::path::Path::new(out).exists(), "no file is written");
+    // 101 kept iterations of 2^32 - 1 features: 16 bytes each, 6.9 TB.
+    let mut file = common::valid_mdp();
+    file["features"] = json!({"n_features": 4294967295u64, "rows": [[[0, 1.0]], [[1, 1.0]], []]});
+    file.as_object_mut().unwrap().remove("reward_weights");
+    let mdp = write(dir.path(), "wide.json", &file.to_string());
+    let demos = write(dir.path(), "demos.json", r#"{"trajectories": [{"states": [0, 1, 2]}]}"#);
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--demos", &demos, "--max-iterations", "100"],
+        &["wide.json", "n_features = 4294967295", "--max-iterations 100", "GB of memory of this machine"],
+    );
+}
