@@ -308,6 +308,12 @@ fn parse_json<'a, T: Deserialize<'a>>(path: &Path, bytes: &'a [u8]) -> Result<T>
     {
         return Ok(value);
     }
+    if bytes.starts_with(b"\xEF\xBB\xBF") {
+        return Err(FormatError::invalid(
+            path,
+            "starts with a UTF-8 byte order mark, which a JSON file must not (RFC 8259); save it without one",
+        ));
+    }
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut de)
         .map_err(|e| FormatError::Json { path: path.to_owned(), message: json_message(&e) })?;

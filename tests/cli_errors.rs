@@ -56,6 +56,8 @@ fn unreadable_files() {
     check_mdp_text(positional, &["bad.json", "found an array"]);
     check_mdp_text("\"mdp\"", &["bad.json", "expected an mdp object"]);
     check_mdp_text("\u{0}\u{1}\u{2}binary", &["bad.json"]);
+    // A byte order mark (some editors add one) is named, not "expected value".
+    check_mdp_text(&format!("\u{feff}{}", valid()), &["bad.json", "byte order mark"]);
     let truncated = valid().to_string();
     check_mdp_text(&truncated[..truncated.len() / 2], &["truncated"]);
     check_input_error(&["solve", "--mdp", "/nonexistent/mdp.json"], &["/nonexistent/mdp.json", "No such file"]);
