@@ -365,6 +365,55 @@ mod tests {
         assert_eq!(world.regions(), vec![0, 0, 1, 1, 0, 0, 1, 1, 2, 2, 3, 3, 2, 2, 3, 3]);
     }
 
+    /// The macrocells of a grid the macrocell side does not divide, against a map typed
+    /// here: `size` 10 with `macrocell` 4 has `ceil(10 / 4) = 3` macrocells per side,
+    /// numbered row-major from the north-west (the crate docs' `(row / m) * ceil(n / m)
+    /// + col / m`), the last row and column of them 2 cells wide (the docs of
+    /// [`GridworldConfig::macrocell`]). Both [`Gridworld::regions`] and the feature rows
+    /// are checked against the map, not against each other (they share `macrocell_of`);
+    /// an even split (size 4, macrocell 2) cannot tell `ceil(n / m)` from `n / m`.
+    #[test]
+    fn macrocells_of_an_uneven_split_are_numbered_row_major() {
+        let config = GridworldConfig { size: 10, macrocell: 4, ..GridworldConfig::default() };
+        let world = Gridworld::with_weights(&config, vec![1.0 / 9.0; 9]).unwrap();
+        #[rustfmt::skip]
+        let map: [[usize; 10]; 10] = [
+            [0, 0, 0, 0, 1, 1, 1, 1, 2, 2],
+            [0, 0, 0, 0, 1, 1, 1, 1, 2, 2],
+            [0, 0, 0, 0, 1, 1, 1, 1, 2, 2],
+            [0, 0, 0, 0, 1, 1, 1, 1, 2, 2],
+            [3, 3, 3, 3, 4, 4, 4, 4, 5, 5],
+            [3, 3, 3, 3, 4, 4, 4, 4, 5, 5],
+            [3, 3, 3, 3, 4, 4, 4, 4, 5, 5],
+            [3, 3, 3, 3, 4, 4, 4, 4, 5, 5],
+            [6, 6, 6, 6, 7, 7, 7, 7, 8, 8],
+            [6, 6, 6, 6, 7, 7, 7, 7, 8, 8],
+        ];
+        assert_eq!(world.features().n_features(), 9);
+        let regions = world.regions();
+        for (row, cells) in map.iter().enumerate() {
+            for (col, &expected) in cells.iter().enumerate() {
+                let s = row * 10 + col;
+                assert_eq!(regions[s], expected, "region of (row {row}, col {col})");
+                let phi: Vec<(usize, f64)> = world.features().row(s, 0).iter().collect();
+                assert_eq!(phi, [(expected, 1.0)], "feature of (row {row}, col {col})");
+            }
+        }
+        // Cells chosen by hand: inside the narrow column, the narrow row, and the corner.
+        for ((row, col), expected) in [((0, 0), 0), ((3, 4), 1), ((4, 8), 5), ((8, 0), 6), ((9, 9), 8), ((7, 9), 5)] {
+            assert_eq!(regions[row * 10 + col], expected, "(row {row}, col {col})");
+        }
+        // Each feature is hit by exactly its block: 4 x 4, 4 x 2 (east column), 2 x 4
+        // (south row), 2 x 2 (south-east corner).
+        let mut hits = [0usize; 9];
+        for s in 0..100 {
+            for (i, _) in world.features().row(s, 0).iter() {
+                hits[i] += 1;
+            }
+        }
+        assert_eq!(hits, [16, 16, 8, 16, 16, 8, 8, 8, 4]);
+    }
+
     #[test]
     fn weights_follow_footnote_7_over_many_seeds() {
         // Over many draws, the share of non-zero weights conditioned on >= 2 non-zeros
