@@ -253,4 +253,101 @@ mod tests {
             }
         }
     }
+
+    /// One move of a lane's chain at the moments new cars may appear, written from the
+    /// dynamics of [`Highway::step`]: a car in cell `c < n - 1` moves to `c + 1`; the car
+    /// in cell `n - 1` leaves, and a lane that is then empty gets a car in cell 0 with
+    /// probability `p`. `dist[..n]` are the cells, `dist[n]` no car.
+    fn lane_move(dist: &[f64], p: f64) -> Vec<f64> {
+        let n = dist.len() - 1;
+        let deciding = dist[n] + dist[n - 1];
+        let mut next = vec![0.0; n + 1];
+        next[0] = p * deciding;
+        next[1..n].copy_from_slice(&dist[..n - 1]);
+        next[n] = (1.0 - p) * deciding;
+        next
+    }
+
+    /// `stationary_lane` is the stationary distribution of the lane chain: one move of
+    /// the chain ([`lane_move`], typed here) leaves `(a, ..., a, b)` unchanged, and it
+    /// sums to 1. For `p` in `[0, 1]` the chain has exactly one stationary distribution
+    /// (irreducible for `0 < p < 1`; at `p = 0` the cells are transient, at `p = 1` no
+    /// car), so these equations pin `(a, b)` down. The normalisation alone does not:
+    /// it holds for any `(a, 1 - n a)`.
+    #[test]
+    fn the_stationary_lane_is_left_unchanged_by_a_move() {
+        for (view_ahead, view_behind) in [(7, 2), (3, 1), (1, 0)] {
+            for p in [0.0, 0.05, 0.15, 0.5, 0.9, 1.0] {
+                let config = HighwayConfig { view_ahead, view_behind, spawn_probability: p, ..Default::default() };
+                let n = config.n_distances();
+                let (a, b) = stationary_lane(&config);
+                let mut dist = vec![a; n];
+                dist.push(b);
+                let moved = lane_move(&dist, p);
+                let gap = dist.iter().zip(&moved).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+                assert!(gap < 1e-12, "n {n}, p {p}: ({a}, {b}) moves to {moved:?}");
+                assert!((n as f64 * a + b - 1.0).abs() < 1e-12 && a >= 0.0 && b >= 0.0, "n {n}, p {p}: ({a}, {b})");
+            }
+        }
+    }
+
+    /// The share of empty lanes at the moments new cars may appear, over a long drive
+    /// from an empty road (not from [`Highway::new`], which draws from
+    /// [`stationary_lane`]), against the closed form `b = (1 - p) / (n p + 1 - p)` typed
+    /// here, and against `stationary_lane`'s `b`.
+    ///
+    /// The moments of one lane are correlated, so Hoeffding does not apply to them; it
+    /// applies to the lane's *decisions*: whenever a lane is empty or its car is about
+    /// to leave, the next moment draws a car with probability `p`, independently of
+    /// everything before (of the other lanes too). A draw without a car makes one empty
+    /// moment, one with a car `n` moments with that car. Over the first `d` decisions
+    /// of each of the three lanes, with `S` of the `N = 3 d` drawing a car, the share
+    /// of empty moments is then `g(S / N)` with `g(q) = (1 - q) / (n q + 1 - q)`,
+    /// decreasing, and `|S / N - p| < eps = sqrt(ln(2 / delta) / (2 N))` except with
+    /// probability `delta = 1e-9`. So the share lies in `[g(p + eps), g(p - eps)]`, an
+    /// interval reaching some 0.0035 either side of `b = g(p)` (for the defaults, `n`
+    /// 10 and `p` 0.15): `stationary_lane`'s `b` off by more than 0.007 is caught. The drive
+    /// lasts about 2.4 million moments (12 million ticks).
+    #[test]
+    fn lanes_of_a_long_drive_are_empty_as_often_as_the_closed_form_says() {
+        let config = HighwayConfig::default();
+        let (k, n, p) = (config.ticks_per_car_length() as i64, config.n_distances(), config.spawn_probability);
+        let empty_road = DiscreteState { phase: 0, lateral: config.lane_centre(Lane::Middle), cells: [None; 3] };
+        let mut sim = Highway::at(&config, &empty_road, 17).unwrap();
+        let d = 1_000_000;
+        let (mut decisions, mut spawns, mut empty, mut moments) = ([0usize; 3], 0usize, 0usize, 0usize);
+        while decisions.iter().any(|&x| x <= d) {
+            (0..k).for_each(|_| _ = sim.step(Lane::Middle));
+            assert_eq!(sim.phase(), 0);
+            for (slot, lane) in Lane::ROAD.into_iter().enumerate() {
+                let cell = sim.car_in(lane).map(|car| {
+                    let from_spawn = car.offset - config.spawn_offset();
+                    assert_eq!(from_spawn % k, 0, "{car:?} between cells");
+                    from_spawn / k
+                });
+                // Each decision's outcome is seen at its moment: no car, or a new car in cell 0.
+                if cell.is_none_or(|c| c == 0) {
+                    decisions[slot] += 1;
+                }
+                if decisions[slot] <= d {
+                    moments += 1;
+                    empty += usize::from(cell.is_none());
+                    spawns += usize::from(cell == Some(0));
+                }
+            }
+        }
+        let n_decisions = 3 * d;
+        // Every decision is counted once and every car stays n moments.
+        assert_eq!((empty + spawns, empty + n * spawns), (n_decisions, moments));
+        let share = empty as f64 / moments as f64;
+        let g = |q: f64| (1.0 - q) / (n as f64 * q + 1.0 - q);
+        let b = (1.0 - p) / (n as f64 * p + 1.0 - p);
+        let eps = ((2.0f64 / 1e-9).ln() / (2.0 * n_decisions as f64)).sqrt();
+        let (low, high) = (g(p + eps), g(p - eps));
+        assert!(low < b && b < high && high - low < 0.007, "[{low}, {high}] around {b}");
+        assert!((low..=high).contains(&share), "share of empty lanes {share}, expected {b} in [{low}, {high}]");
+        let tolerance = (high - b).max(b - low);
+        let (_, b_stationary) = stationary_lane(&config);
+        assert!((share - b_stationary).abs() <= tolerance, "share {share} vs stationary_lane's {b_stationary}");
+    }
 }
