@@ -155,7 +155,7 @@ pub fn demonstrate(sim: &mut Highway, style: Style, ticks: usize) -> Vec<(Vec<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::HighwayConfig;
+    use crate::{DiscreteState, HighwayConfig, StateSpace};
 
     /// Time fractions of the five lanes and of collisions over a long drive.
     fn fractions(style: Style, seed: u64) -> ([f64; 5], f64) {
@@ -171,8 +171,19 @@ mod tests {
         (lanes, collisions)
     }
 
+    /// The five styles over one drive of 6000 ticks from seed 1. The nice styles' zero
+    /// collisions are not luck of the drive: seed 1 starts with no car at distance 0 in
+    /// the middle or the right lane, and from such a start neither collides, whatever
+    /// the seed ([`nice_styles_collide_only_after_a_start_next_to_a_car`]). The other
+    /// shares are of this drive.
     #[test]
     fn each_style_drives_as_described() {
+        let config = HighwayConfig::default();
+        let start = Highway::new(&config, 1).unwrap();
+        for lane in [Lane::Middle, Lane::Right] {
+            let distance = start.car_in(lane).map(|c| config.distance_of(c.offset));
+            assert_ne!(distance, Some(0), "seed 1 starts next to a car in {lane:?}");
+        }
         let (lanes, hit) = fractions(Style::Nice, 1);
         assert!(hit < 1e-12, "nice collides {hit}");
         assert!(lanes[3] > lanes[2] && lanes[2] > lanes[1] && lanes[1] > 0.0, "{lanes:?}");
@@ -185,5 +196,83 @@ mod tests {
         let (lanes, hit) = fractions(Style::RightLaneNasty, 1);
         assert!(hit > 0.02 && lanes[4] > 0.5 && lanes[3] + lanes[4] > 0.99, "{lanes:?} {hit}");
         assert_eq!(Style::parse("right-lane-nasty"), Some(Style::RightLaneNasty));
+    }
+
+    /// Walks every state reachable from `starts` when `style` drives, whatever cars
+    /// appear (every successor of [`StateSpace::successors`], which the agreement tests
+    /// hold to the simulator), and asserts that none is a collision. The styles look
+    /// only at the discrete state (lateral position and car offsets), so the walk covers
+    /// every seed. Returns the number of states reached.
+    #[track_caller]
+    fn check_never_collides(space: &StateSpace, style: Style, starts: &[usize]) -> usize {
+        let mut seen = vec![false; space.n_states()];
+        let mut stack = starts.to_vec();
+        stack.iter().for_each(|&s| seen[s] = true);
+        let mut reached = 0;
+        while let Some(s) = stack.pop() {
+            let state = space.state(s);
+            let sim = Highway::at(space.config(), &state, 0).unwrap();
+            assert!(!sim.collision(), "{} collides in {state:?}", style.name());
+            for (next, _) in space.successors(&state, style.action(&sim)) {
+                if !std::mem::replace(&mut seen[next], true) {
+                    stack.push(next);
+                }
+            }
+            reached += 1;
+        }
+        reached
+    }
+
+    /// The nice styles never collide, for every seed, unless the drive starts with a
+    /// car at distance 0 (cell `view_ahead`) in a lane they cannot avoid, and even then
+    /// not after its first car length. A start of [`Highway::new`] is phase 0, our car
+    /// at the centre of the middle lane, any cells. `Nice` is caught only by a car in the
+    /// middle lane (a collision at tick 0), probability `a` of [`crate::stationary_lane`]
+    /// (0.064). `RightLaneNice` also by one in the right lane, `1 - (1 - a)^2` (0.12):
+    /// both its lanes lie across the right lane, reached at tick 2. Checked by walking
+    /// every reachable state ([`check_never_collides`]) from the other starts, and from
+    /// every state one car length after any start (by then every car at distance 0 at
+    /// the start has passed). Not from tick 2: with cars at distance 0 in the middle and
+    /// the right lane, `Nice` steers into the right one.
+    #[test]
+    fn nice_styles_collide_only_after_a_start_next_to_a_car() {
+        let config = HighwayConfig::default();
+        let space = StateSpace::new(&config).unwrap();
+        let lateral = config.lane_centre(config.start_lane);
+        let cells: Vec<Option<usize>> = std::iter::once(None).chain((0..config.n_distances()).map(Some)).collect();
+        let mut starts = Vec::new();
+        for &l in &cells {
+            for &m in &cells {
+                for &r in &cells {
+                    starts.push(DiscreteState { phase: 0, lateral, cells: [l, m, r] });
+                }
+            }
+        }
+        for s in &starts {
+            let collision = Highway::at(&config, s, 0).unwrap().collision();
+            assert_eq!(collision, s.cells[1] == Some(config.view_ahead), "{s:?}");
+        }
+        for (style, risky) in [(Style::Nice, &[Lane::Middle][..]), (Style::RightLaneNice, &[Lane::Middle, Lane::Right])]
+        {
+            let next_to_a_car =
+                |s: &DiscreteState| risky.iter().any(|l| s.cells[l.road_index().unwrap()] == Some(config.view_ahead));
+            let safe: Vec<usize> = starts.iter().filter(|s| !next_to_a_car(s)).map(|s| space.index(s)).collect();
+            check_never_collides(&space, style, &safe);
+            // Every state one car length after a start, whatever cars appeared.
+            let mut later: Vec<usize> = starts.iter().map(|s| space.index(s)).collect();
+            for _ in 0..config.ticks_per_car_length() {
+                later = later
+                    .iter()
+                    .flat_map(|&s| {
+                        let state = space.state(s);
+                        let action = style.action(&Highway::at(&config, &state, 0).unwrap());
+                        space.successors(&state, action).into_iter().map(|(next, _)| next)
+                    })
+                    .collect();
+                later.sort_unstable();
+                later.dedup();
+            }
+            check_never_collides(&space, style, &later);
+        }
     }
 }
