@@ -460,13 +460,13 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     let file = format::read_mdp(&args.mdp)?;
     let (mdp, features) = (&file.mdp, &file.features);
     let k = features.n_features();
-    // Each iteration keeps its mu and w, k numbers each (LPAL: one iteration).
-    let kept = if matches!(args.method, MethodArg::Lpal) { 1 } else { args.max_iterations.saturating_add(1) };
-    check_memory(16.0 * k as f64 * kept as f64, || {
+    // The least any method holds: mu_E, a first mu and a first w, k numbers each. (Each
+    // further iteration keeps 16 bytes per feature more, but a run may converge long
+    // before --max-iterations, so that bound would refuse runs that fit.)
+    check_memory(24.0 * k as f64, || {
         format!(
-            "{}: learning with n_features = {k} and --max-iterations {} (16 bytes per feature per iteration)",
-            args.mdp.display(),
-            args.max_iterations
+            "{}: learning with n_features = {k} (8 bytes per feature for each of mu_E, mu and w)",
+            args.mdp.display()
         )
     })?;
     let mu_expert = match &args.demos {

@@ -177,9 +177,13 @@ fn a_huge_dense_gridworld_is_refused_before_it_is_built() {
 /// `n_features = 2^32 - 1` did; so did `gridworld --size 65535 --sparse-features`).
 #[test]
 fn work_larger_than_the_machine_is_refused_not_aborted() {
-    if !std::path::Path::new("/proc/meminfo").exists() {
-        return; // the check reads the machine's memory there; elsewhere it does not refuse
-    }
+    // The check reads the machine's memory there; elsewhere it refuses nothing.
+    let Some(total) = std::fs::read_to_string("/proc/meminfo").ok().and_then(|text| {
+        let line = text.lines().find(|l| l.starts_with("MemTotal:"))?.to_owned();
+        line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kib| kib * 1024.0)
+    }) else {
+        return;
+    };
     let dir = scratch();
     let out = dir.path().join("grid.json");
     let out = out.to_str().unwrap();
@@ -189,14 +193,17 @@ fn work_larger_than_the_machine_is_refused_not_aborted() {
         &["--size 65535", "4294836225 states", "GB of memory of this machine"],
     );
     assert!(!std::path::Path::new(out).exists(), "no file is written");
-    // 101 kept iterations of 2^32 - 1 features: 16 bytes each, 6.9 TB.
+    // mu_E, mu and w of 2^32 - 1 features: 103 GB (a machine with more would try).
+    if total >= 24.0 * 4294967295.0 {
+        return;
+    }
     let mut file = common::valid_mdp();
     file["features"] = json!({"n_features": 4294967295u64, "rows": [[[0, 1.0]], [[1, 1.0]], []]});
     file.as_object_mut().unwrap().remove("reward_weights");
     let mdp = write(dir.path(), "wide.json", &file.to_string());
     let demos = write(dir.path(), "demos.json", r#"{"trajectories": [{"states": [0, 1, 2]}]}"#);
     check_input_error(
-        &["learn", "--mdp", &mdp, "--demos", &demos, "--max-iterations", "100"],
-        &["wide.json", "n_features = 4294967295", "--max-iterations 100", "GB of memory of this machine"],
+        &["learn", "--mdp", &mdp, "--demos", &demos],
+        &["wide.json", "n_features = 4294967295", "GB of memory of this machine"],
     );
 }
