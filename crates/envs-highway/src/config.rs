@@ -2,6 +2,10 @@
 
 use crate::{HighwayError, Result};
 
+/// The most states a configuration may make (2^24, about 5 GB of MDP tables; the
+/// default has 86,515): [`HighwayConfig::validate`] refuses more.
+pub const MAX_STATES: usize = 1 << 24;
+
 /// The five lateral positions, left to right. Action `a` steers to lane `a`
 /// ([`Lane::ALL`]`[a]`), and the first five features indicate the current one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -158,6 +162,17 @@ impl HighwayConfig {
         if !(0.0..1.0).contains(&self.gamma) {
             return bad("gamma", self.gamma, "expected a discount in [0, 1)");
         }
+        // Phases x sideways positions x (no car or a cell, per lane)^3, the size of the
+        // MDP (`StateSpace::n_states`): views of 50 car lengths each way make 6.9e7
+        // states, and the MDP's tables (about 320 bytes a state) would not fit.
+        let states = k.round() * self.n_lateral() as f64 * ((self.n_distances() + 1) as f64).powi(3);
+        if states > MAX_STATES as f64 {
+            return bad(
+                "states (ticks per car length x sideways positions x (view_ahead + view_behind + 2)^3)",
+                states,
+                "expected at most 2^24 states: shorten the view or the ticks",
+            );
+        }
         Ok(())
     }
 
@@ -184,9 +199,17 @@ impl HighwayConfig {
     }
 
     /// The lane whose centre is nearest to sideways position `lateral`.
+    ///
+    /// # Panics
+    /// If `lateral >= n_lateral()` (beyond the right shoulder's centre).
     pub fn lane_at(&self, lateral: usize) -> Lane {
+        assert!(
+            lateral < self.n_lateral(),
+            "sideways position {lateral} is not below n_lateral() = {}",
+            self.n_lateral()
+        );
         let m = self.lane_change_ticks;
-        Lane::from_index((lateral + m / 2) / m).expect("lateral position on the road")
+        Lane::from_index((lateral + m / 2) / m).expect("a position below n_lateral() is nearest to a lane")
     }
 
     /// Distances seen, in car lengths, `-view_ahead..=view_behind`: one feature each (10).
@@ -275,5 +298,26 @@ mod tests {
         check(HighwayConfig { gamma: 1.0, ..Default::default() }, "gamma");
         check(HighwayConfig { view_ahead: 0, ..Default::default() }, "view_ahead");
         check(HighwayConfig { speed: f64::NAN, ..Default::default() }, "speed");
+        // Views that each pass make too many states together: 5 x 13 x 102^3 = 6.9e7.
+        let wide = HighwayConfig { view_ahead: 50, view_behind: 50, ..Default::default() };
+        check(wide, "states");
+        // The largest default-ticks cube below the limit passes, and its count is the
+        // state space's: 5 x 13 x 63^3 = 16,253,055 <= 2^24, one cell more 5 x 13 x 64^3 = 17,039,360.
+        let fits = HighwayConfig { view_ahead: 40, view_behind: 21, ..Default::default() };
+        fits.validate().unwrap();
+        assert_eq!(crate::StateSpace::new(&fits).unwrap().n_states(), 5 * 13 * 63usize.pow(3));
+        check(HighwayConfig { view_behind: 22, ..fits }, "states");
+    }
+
+    #[test]
+    fn lane_at_is_nearest_and_refuses_a_position_off_the_road() {
+        let c = HighwayConfig::default();
+        let lanes: Vec<Lane> = (0..c.n_lateral()).map(|x| c.lane_at(x)).collect();
+        // Centres every 3 positions (0, 3, ..., 12); 1 and 2 are nearest to 0 and 3.
+        assert_eq!(lanes[..3], [Lane::OffroadLeft, Lane::OffroadLeft, Lane::Left]);
+        assert_eq!(lanes[12], Lane::OffroadRight);
+        let past = std::panic::catch_unwind(|| c.lane_at(13)).unwrap_err();
+        let message = past.downcast_ref::<String>().unwrap();
+        assert!(message.contains("13 is not below n_lateral() = 13"), "{message}");
     }
 }

@@ -17,6 +17,10 @@ pub enum HighwayError {
     /// A simulator state has no discrete state (another configuration, or a bug).
     #[error("cannot encode the simulator state: {0}")]
     Encode(String),
+    /// A discrete state given to the simulator ([`crate::Highway::at`]) is not one of
+    /// this configuration's.
+    #[error("not a discrete state of this configuration: {0}")]
+    State(String),
     /// The MDP could not be built (a bug if the configuration validated).
     #[error(transparent)]
     Mdp(#[from] mdp_core::MdpError),

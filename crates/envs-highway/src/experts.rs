@@ -28,8 +28,8 @@ pub enum Style {
 /// How far ahead, in ticks, the nice styles look for a coming collision (1 s).
 pub const NICE_LOOKAHEAD: usize = 10;
 
-/// How far ahead, in ticks, the nasty styles look for a car to hit (4 s: every car
-/// seen).
+/// How far ahead, in ticks, the nasty styles look for a car to hit (4 s: with the
+/// default view, every car seen; a longer view shows cars they do not reach).
 pub const NASTY_LOOKAHEAD: usize = 40;
 
 impl Style {

@@ -56,7 +56,7 @@ mod mdp;
 pub mod render;
 mod sim;
 
-pub use config::{HighwayConfig, Lane};
+pub use config::{HighwayConfig, Lane, MAX_STATES};
 pub use error::{HighwayError, Result};
 pub use experts::{NASTY_LOOKAHEAD, NICE_LOOKAHEAD, Style, demonstrate, first_collision, ticks_to_enter};
 pub use mdp::{DiscreteState, HighwayMdp, StateSpace};

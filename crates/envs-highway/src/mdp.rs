@@ -247,7 +247,8 @@ impl HighwayMdp {
         &self.mdp
     }
 
-    /// The features, `phi(s)` in `{0, 1}^15`.
+    /// The features, `phi(s)` in `{0, 1}^k` with `k = HighwayConfig::n_features` (15 by
+    /// default).
     pub fn features(&self) -> &Features {
         &self.features
     }

@@ -75,7 +75,7 @@ impl Highway {
     pub fn at(config: &HighwayConfig, state: &DiscreteState, seed: u64) -> Result<Self> {
         config.validate()?;
         let k = config.ticks_per_car_length() as i64;
-        let bad = |what: String| Err(HighwayError::Encode(what));
+        let bad = |what: String| Err(HighwayError::State(what));
         if state.phase >= k as usize || state.lateral >= config.n_lateral() {
             return bad(format!("{state:?} is outside the state space"));
         }

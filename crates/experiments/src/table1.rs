@@ -48,6 +48,11 @@ use crate::{ExperimentError, Result, run_seed};
 /// of Table 1's reproduction).
 pub const ACCEPTABLE_GAP: f64 = 0.05;
 
+/// The most of the discounted weight, `gamma^horizon`, that a Monte Carlo drive may
+/// leave out (0.05, [`ACCEPTABLE_GAP`]: a larger truncation would bias the column by
+/// more than the gap the table accepts).
+pub const MAX_TRUNCATION: f64 = ACCEPTABLE_GAP;
+
 /// The parameters of Table 1.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Table1Config {
@@ -60,7 +65,9 @@ pub struct Table1Config {
     /// Monte Carlo drives for `mu(pi~)` (2000).
     pub rollouts: usize,
     /// Ticks per Monte Carlo drive (`ceil(log_gamma 1e-3)`, 688 at `gamma = 0.99`:
-    /// truncation changes `(1 - gamma) mu` by at most 1e-3).
+    /// truncation changes `(1 - gamma) mu` by at most 1e-3). It does not follow a
+    /// `gamma` changed afterwards: [`Table1Config::validate`] refuses a horizon that
+    /// leaves more than [`MAX_TRUNCATION`] of the discounted weight out.
     pub horizon: usize,
     /// Base seed.
     pub seed: u64,
@@ -87,6 +94,16 @@ impl Table1Config {
             if value == 0 {
                 return Err(ExperimentError::Config(format!("table1: {name} must be at least 1")));
             }
+        }
+        let gamma = self.highway.gamma;
+        let left_out = gamma.powf(self.horizon as f64);
+        if left_out > MAX_TRUNCATION {
+            let needed = (MAX_TRUNCATION.ln() / gamma.ln()).ceil();
+            return Err(ExperimentError::Config(format!(
+                "table1: horizon {} leaves {left_out:.3} of the discounted weight out at gamma {gamma} (at most \
+                 {MAX_TRUNCATION}: at least {needed} ticks)",
+                self.horizon
+            )));
         }
         Ok(())
     }
@@ -189,7 +206,8 @@ pub struct Learned {
     pub mu_monte_carlo: Vec<f64>,
     /// One standard error of each Monte Carlo estimate, unscaled.
     pub stderr_monte_carlo: Vec<f64>,
-    /// The reward weights of the picked policy (heaviest component), `||w||_2 = 1`.
+    /// The reward weights of the picked policy (heaviest component), `||w||_2 = 1`; all
+    /// zeros if that is `pi^(0)`, which was drawn, not planned.
     pub weights: Vec<f64>,
     /// Seconds for learning (planner calls and exact evaluations).
     pub seconds_learning: f64,
@@ -210,7 +228,7 @@ pub struct Table1Row {
     /// `(1 - gamma) mu(pi~)` of the picked output, by Monte Carlo in the simulator.
     pub learned: Columns,
     /// The weights of the reward the picked policy was planned for (`||w||_2 = 1`
-    /// over all 15).
+    /// over all 15; all zeros for `pi^(0)`, which was drawn, not planned).
     pub weights: Columns,
     /// The scripted driver's exact `(1 - gamma) mu` (Eq. 4 on the MDP): what the
     /// demonstration estimates.
@@ -273,6 +291,7 @@ pub fn learn_observed(
     on_iteration: &mut dyn FnMut(&Iteration),
 ) -> Result<Learned> {
     config.validate()?;
+    check_world(world, config)?;
     let started = std::time::Instant::now();
     let (mdp, features) = (world.mdp(), world.features());
     let mu_expert = irl::mu_expert_empirical(mdp, features, demonstrations)?;
@@ -309,6 +328,16 @@ pub fn learn_observed(
     })
 }
 
+/// `world` must be the MDP of `config.highway`.
+fn check_world(world: &HighwayMdp, config: &Table1Config) -> Result<()> {
+    if *world.config() != config.highway {
+        return Err(ExperimentError::Config(
+            "table1: the world was built from another highway config than config.highway".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// The index of the component with the largest weight (the first on ties).
 fn heaviest(components: &[(usize, f64)]) -> usize {
     components.iter().fold((0, f64::NEG_INFINITY), |b, &(i, l)| if l > b.1 { (i, l) } else { b }).0
@@ -343,6 +372,12 @@ pub fn monte_carlo(
     seed: u64,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
     let (config, space) = (world.config(), world.space());
+    check_mixture(world, mixture)?;
+    if rollouts == 0 || horizon == 0 {
+        return Err(ExperimentError::Config(format!(
+            "monte_carlo: {rollouts} rollouts of {horizon} ticks: both must be at least 1"
+        )));
+    }
     let k = config.n_features();
     let gamma = config.gamma;
     let drives: Vec<Vec<f64>> = (0..rollouts)
@@ -386,6 +421,38 @@ pub fn monte_carlo(
     Ok((mean, stderr))
 }
 
+/// A mixture to drive: at least one policy, each of the world's states and five
+/// actions, with weights that are a probability distribution.
+fn check_mixture(world: &HighwayMdp, mixture: &[(&Policy, f64)]) -> Result<()> {
+    if mixture.is_empty() {
+        return Err(ExperimentError::Config("a mixture needs at least one policy".into()));
+    }
+    for (i, (policy, _)) in mixture.iter().enumerate() {
+        check_policy(world, policy).map_err(|e| ExperimentError::Config(format!("mixture component {i}: {e}")))?;
+    }
+    let weights: Vec<f64> = mixture.iter().map(|(_, l)| *l).collect();
+    let sum: f64 = weights.iter().sum();
+    if weights.iter().any(|l| !(l.is_finite() && *l >= 0.0)) || (sum - 1.0).abs() > 1e-9 {
+        return Err(ExperimentError::Config(format!(
+            "the mixture's weights {weights:?} are not a probability distribution"
+        )));
+    }
+    Ok(())
+}
+
+/// A policy of `world`: one row per state, one probability per lane.
+fn check_policy(world: &HighwayMdp, policy: &Policy) -> Result<()> {
+    let (n, m) = (world.space().n_states(), Lane::ALL.len());
+    if policy.n_states() != n || policy.n_actions() != m {
+        return Err(ExperimentError::Config(format!(
+            "a policy of {} states and {} actions, where the highway has {n} states and {m} actions",
+            policy.n_states(),
+            policy.n_actions()
+        )));
+    }
+    Ok(())
+}
+
 /// One style's run: its row and what was learned.
 #[derive(Debug, Clone)]
 pub struct StyleRun {
@@ -399,11 +466,7 @@ pub struct StyleRun {
 /// must be the MDP of `config.highway` ([`world`]); another is refused.
 pub fn run(world: &HighwayMdp, config: &Table1Config, style: Style) -> Result<StyleRun> {
     config.validate()?;
-    if *world.config() != config.highway {
-        return Err(ExperimentError::Config(
-            "table1: the world was built from another highway config than config.highway".into(),
-        ));
-    }
+    check_world(world, config)?;
     let started = std::time::Instant::now();
     let index = Style::ALL.iter().position(|&s| s == style).expect("a style") as u64;
     let (demonstration, tick_features) = demonstrate(world, style, config.samples, run_seed(config.seed, index))?;
@@ -506,8 +569,11 @@ pub fn drive(
     seed: u64,
     visit: &mut dyn FnMut(&Highway),
 ) -> Result<()> {
+    check_policy(world, policy)?;
     let mut sim = Highway::new(world.config(), seed)?;
-    let mut rng = StdRng::seed_from_u64(seed);
+    // The policy's own stream, apart from the traffic's (as in `monte_carlo`): with one
+    // seed for both, a stochastic policy's moves followed the cars.
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x5bd1_e995);
     for _ in 0..ticks {
         visit(&sim);
         let s = world.space().encode(&sim)?;
@@ -591,6 +657,31 @@ mod tests {
             }
             other => panic!("expected the mixture, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_horizon_too_short_for_gamma_and_a_bad_mixture_are_refused() {
+        // The quick config's 688 ticks, kept while gamma moves to 0.999, leave
+        // 0.999^688 = 0.50 of the weight out.
+        let highway = HighwayConfig { gamma: 0.999, ..HighwayConfig::default() };
+        let err = Table1Config { highway, ..Table1Config::quick() }.validate().unwrap_err().to_string();
+        assert!(err.contains("horizon 688 leaves 0.502") && err.contains("at least 2995 ticks"), "{err}");
+        // The test config's 459 ticks at 0.99 leave 0.0099 out: accepted.
+        small().validate().unwrap();
+        let config = small();
+        let world = world(&config).unwrap();
+        let n = world.space().n_states();
+        let policy = Policy::uniform(n, 5).unwrap();
+        let err = |mixture: &[(&Policy, f64)], rollouts| monte_carlo(&world, mixture, rollouts, 10, 0).unwrap_err();
+        assert!(err(&[], 10).to_string().contains("at least one policy"));
+        assert!(err(&[(&policy, 0.3)], 10).to_string().contains("not a probability distribution"));
+        assert!(err(&[(&policy, f64::NAN)], 10).to_string().contains("not a probability distribution"));
+        assert!(err(&[(&policy, 1.0)], 0).to_string().contains("at least 1"));
+        let four = Policy::uniform(n, 4).unwrap();
+        assert!(err(&[(&four, 1.0)], 10).to_string().contains("4 actions, where the highway has"));
+        let small_policy = Policy::uniform(10, 5).unwrap();
+        let message = drive(&world, &small_policy, 5, 0, &mut |_| {}).unwrap_err().to_string();
+        assert!(message.contains("a policy of 10 states"), "{message}");
     }
 
     #[test]

@@ -90,8 +90,9 @@ pub struct Iteration {
     /// The distance the method holds once this policy is included, the paper's
     /// `t^(i+1)` for entry `i`: projection, `||mu_E - mu_bar^(i)||_2` (Sec. 3.1);
     /// max-margin, the optimum of Eq. 10-12 over `mu^(0..=i)`, which by duality is
-    /// the distance from `mu_E` to the convex hull of `mu^(0..=i)`. Entry 0 holds
-    /// `||mu_E - mu^(0)||_2`.
+    /// the distance from `mu_E` to the convex hull of `mu^(0..=i)` (as the cone solver
+    /// returns it: to its tolerances, about 1e-8 of the data's scale). Entry 0 holds
+    /// `||mu_E - mu^(0)||_2` (max-margin's, the same problem over `mu^(0)` alone).
     pub t: f64,
     /// The weights `w^(i)` this policy was planned for, as the paper defines them:
     /// max-margin's `||w||_2 <= 1`, projection's unnormalised `mu_E - mu_bar^(i-1)`.
