@@ -32,6 +32,28 @@
 //! also carries that plain fraction of its demonstration ([`Table1Row::expert_share`]),
 //! the number to set beside the paper's column. The paper's learned rows are not such
 //! multiples (they are Monte Carlo estimates) and say nothing of their discounting.
+//!
+//! # Example
+//! One style on a smaller road (3 car lengths ahead, 1 behind: 8,125 states), with
+//! fewer iterations and drives than the paper's scale ([`Table1Config::paper`]):
+//!
+//! ```
+//! use envs_highway::{HighwayConfig, Style};
+//! use experiments::table1::{self, Table1Config};
+//!
+//! let highway = HighwayConfig { view_ahead: 3, view_behind: 1, ..HighwayConfig::default() };
+//! let config = Table1Config { highway, samples: 600, iterations: 6, rollouts: 200, horizon: 459, seed: 9 };
+//! let world = table1::world(&config)?;
+//! let run = table1::run(&world, &config, Style::RightLaneNice)?;
+//! let row = &run.row;
+//! // The lanes' shares of the demonstration's ticks sum to 1; its discounted,
+//! // (1 - gamma)-scaled mu_hat_E to 1 - 0.99^600 (Eq. 5 over 600 ticks).
+//! let shares: f64 = row.expert_share.values()[1..].iter().sum();
+//! let discounted: f64 = row.expert.values()[1..].iter().sum();
+//! assert!((shares - 1.0).abs() < 1e-12 && (discounted - (1.0 - 0.99f64.powi(600))).abs() < 1e-9);
+//! println!("{}: {} within {:.3} of the demonstration", row.style, row.pick, row.expert.max_gap(&row.learned));
+//! # Ok::<(), experiments::ExperimentError>(())
+//! ```
 
 use envs_highway::{Highway, HighwayConfig, HighwayMdp, Lane, Style};
 use irl::{Iteration, Method, Outcome};
@@ -345,6 +367,9 @@ fn heaviest(components: &[(usize, f64)]) -> usize {
 
 /// The pick rule of the module docs.
 pub fn pick(outcome: &Outcome, gamma: f64) -> Result<Pick> {
+    if !(0.0..1.0).contains(&gamma) {
+        return Err(ExperimentError::Config(format!("table1: pick with gamma {gamma}: expected [0, 1)")));
+    }
     let scale = 1.0 - gamma;
     let gap = |mu: &[f64]| mu.iter().zip(&outcome.mu_expert).map(|(a, b)| scale * (a - b).abs()).fold(0.0, f64::max);
     let (best, best_gap) = outcome
