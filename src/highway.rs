@@ -135,9 +135,7 @@ fn drive(args: &DriveArgs) -> Result<(), Failure> {
         }
     };
     // The terminal may be gone (a hang-up): messages must not panic.
-    let say = |text: String| {
-        let _ = writeln!(std::io::stderr(), "{text}");
-    };
+    let say = |text: String| note!("{text}");
     if let Ended::Signal(name, _) = ended {
         say(format!("the drive was ended by {name}"));
     }

@@ -190,7 +190,7 @@ fn work_larger_than_the_machine_is_refused_not_aborted() {
     // 4.3e9 states: at least 2.5 TB.
     check_input_error(
         &["gridworld", "--size", "65535", "--sparse-features", "--out", out],
-        &["--size 65535", "4294836225 states", "GB of memory of this machine"],
+        &["--size 65535", "4294836225 states", "GB of memory this process may use"],
     );
     assert!(!std::path::Path::new(out).exists(), "no file is written");
     // mu_E, mu and w of 2^32 - 1 features: 103 GB (a machine with more would try).
@@ -204,6 +204,6 @@ fn work_larger_than_the_machine_is_refused_not_aborted() {
     let demos = write(dir.path(), "demos.json", r#"{"trajectories": [{"states": [0, 1, 2]}]}"#);
     check_input_error(
         &["learn", "--mdp", &mdp, "--demos", &demos],
-        &["wide.json", "n_features = 4294967295", "GB of memory of this machine"],
+        &["wide.json", "n_features = 4294967295", "GB of memory this process may use"],
     );
 }

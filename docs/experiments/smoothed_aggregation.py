@@ -1,7 +1,7 @@
 """Plain against smoothed aggregation on the IRL loop's visitation systems (pyamg).
 
-The experiment behind smoothed aggregation in docs/performance.md (the change that landed,
-and "Tried and dropped").
+The experiment behind smoothed aggregation in docs/performance-log.md (the change that
+landed, and "Tried and dropped").
 
     python3 -m venv venv && venv/bin/pip install numpy scipy pyamg   # pyamg 5.4.1 here
     target/release/apprentice gridworld --seed 1 --out grid.json        # 128 x 128

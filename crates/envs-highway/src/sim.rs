@@ -271,8 +271,8 @@ mod tests {
     /// `stationary_lane` is the stationary distribution of the lane chain: one move of
     /// the chain ([`lane_move`], typed here) leaves `(a, ..., a, b)` unchanged, and it
     /// sums to 1. For `p` in `[0, 1]` the chain has exactly one stationary distribution
-    /// (irreducible for `0 < p < 1`; at `p = 0` the cells are transient, at `p = 1` no
-    /// car), so these equations pin `(a, b)` down. The normalisation alone does not:
+    /// (irreducible for `0 < p < 1`; at `p = 0` the cells are transient, at `p = 1` the
+    /// empty lane is), so these equations pin `(a, b)` down. The normalisation alone does not:
     /// it holds for any `(a, 1 - n a)`.
     #[test]
     fn the_stationary_lane_is_left_unchanged_by_a_move() {

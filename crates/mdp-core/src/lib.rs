@@ -20,7 +20,7 @@
 //! [`feature_expectations`], [`discounted_visitation`], [`policy_values`] and
 //! [`Mixture::feature_expectations`] always take that sparse LU, whatever the size:
 //! fine for thousands of states, but its cost grows faster than the MDP (about
-//! `S^1.5` on the gridworlds; at 256 x 256 it took 273 ms against 32 ms for the
+//! `S^1.5` on the gridworlds; at 256 x 256 it took 285 ms against 37.6 ms for the
 //! iterative solve, benches in docs/performance.md). For
 //! large MDPs use [`IterativeEvaluator`] (restarted GMRES with an aggregation
 //! multigrid, linear work and memory, each answer certified by its residual:

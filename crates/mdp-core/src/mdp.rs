@@ -313,8 +313,8 @@ pub(crate) fn check_distribution(what: &'static str, values: &[f64]) -> Result<(
 }
 
 /// `sum(values)` with Neumaier's compensation: the rounding error of each addition is
-/// carried along, so the result is the exact sum's rounding up to about `2 eps` of the
-/// sum of magnitudes, whatever the number of terms.
+/// carried along, so the error is about `eps |sum| + n eps^2 sum |x|` instead of a
+/// plain sum's `n eps sum |x|`: within a few ulps of the sum while `n eps` is small.
 fn compensated_sum(values: &[f64]) -> f64 {
     let (mut sum, mut carry) = (0.0f64, 0.0f64);
     for &x in values {
