@@ -48,7 +48,12 @@ const DASH: (f64, f64) = (3.0, 12.0);
 
 impl Frame {
     /// The road around our car now, `scale` pixels per metre (top: ahead).
+    ///
+    /// # Panics
+    /// If `scale` is not a finite positive number, or so small that the picture would
+    /// have no pixel.
     pub fn draw(sim: &Highway, scale: f64) -> Frame {
+        assert!(scale.is_finite() && scale > 0.0, "a frame's scale must be a finite positive number, got {scale}");
         let c = sim.config();
         let lane_w = c.lane_width;
         let step = c.step_length();
@@ -57,6 +62,7 @@ impl Frame {
         let width_m = 2.0 * MARGIN + 5.0 * lane_w;
         let width = (width_m * scale).round() as usize;
         let height = ((bottom - top) * scale).round() as usize;
+        assert!(width > 0 && height > 0, "scale {scale} draws a frame of {width} x {height} pixels");
         let mut pixels = vec![GRASS; width * height];
         let travelled = sim.tick() as f64 * c.speed / c.hz;
         let line = (0.15 * scale).max(1.0);
@@ -144,6 +150,9 @@ pub fn write_gif<W: Write>(out: W, frames: &[Frame], delay_cs: u16) -> Result<()
     let first = frames.first().ok_or_else(|| HighwayError::Image("an animation needs a frame".into()))?;
     let size = |n: usize| u16::try_from(n).map_err(|_| HighwayError::Image(format!("{n} pixels is too large")));
     let (w, h) = (size(first.width)?, size(first.height)?);
+    if w == 0 || h == 0 {
+        return Err(HighwayError::Image(format!("a frame of {w} x {h} pixels has nothing to show")));
+    }
     let e = |e: gif::EncodingError| HighwayError::Image(e.to_string());
     let mut palette = PALETTE.concat();
     palette.extend([0, 0, 0]);
@@ -296,6 +305,13 @@ mod tests {
         let mut png = Vec::new();
         frame.write_png(&mut png).unwrap();
         assert_eq!(&png[1..4], b"PNG");
+        // Nothing to show is refused, as write_png refuses it.
+        let empty = Frame { width: 0, height: 0, pixels: Vec::new() };
+        let err = write_gif(Vec::new(), &[empty], 10).unwrap_err().to_string();
+        assert!(err.contains("0 x 0 pixels"), "{err}");
+        for scale in [0.0, -1.0, f64::NAN, 1e-9] {
+            assert!(std::panic::catch_unwind(|| Frame::draw(&sim, scale)).is_err(), "scale {scale}");
+        }
     }
 
     #[test]
