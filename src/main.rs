@@ -88,7 +88,8 @@ struct LearnArgs {
     seed: u64,
     /// Accuracy of the planner (value iteration) of projection, max-margin and MWAL,
     /// relative to max|R| / (1 - gamma): each planned policy is certified within
-    /// planner_tolerance * max|R| / (1 - gamma) of optimal for its reward.
+    /// planner_tolerance * max|R| / (1 - gamma) of optimal for its reward (from 2 on
+    /// that certifies nothing: every policy is within 2 max|R| / (1 - gamma)).
     #[arg(long, default_value_t = solvers::ValueIteration::default().tolerance, allow_hyphen_values = true)]
     planner_tolerance: f64,
     /// Print exactly one JSON object with the whole run on stdout.
