@@ -109,6 +109,10 @@ impl<'de> Deserialize<'de> for Integer {
                 // Integral and exact in f64 (below 2^53).
                 if v.fract() == 0.0 && (0.0..9_007_199_254_740_992.0).contains(&v) {
                     Ok(Integer(v as usize))
+                } else if v.fract() == 0.0 && v > 0.0 {
+                    // An integer beyond u64 reaches here as a float (serde_json reads
+                    // `1e32` and `100000000000000000000000000000000` alike).
+                    Err(E::custom(format_args!("{v:e} is too large for a count or an index")))
                 } else {
                     Err(E::invalid_value(Unexpected::Float(v), &self))
                 }

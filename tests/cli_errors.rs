@@ -141,6 +141,10 @@ fn bad_indices() {
     check_input_error(&["solve", "--mdp", &mdp, "--weights", &huge], &["huge.json: the reward weights", "overflow"]);
     check_mdp(with("actions", json!(-2)), &["actions", "invalid value: integer `-2`, expected a non-negative integer"]);
     check_mdp(with("states", json!(3.5)), &["states", "floating point `3.5`, expected a non-negative integer"]);
+    // An integer literal beyond u64 reaches the reader as a float: named as too large.
+    let huge = valid().to_string().replacen("\"states\":3", "\"states\":300000000000000000000000000000000", 1);
+    assert!(huge.contains("300000000000000000000000000000000"), "{huge}");
+    check_mdp_text(&huge, &["states: 3e32 is too large for a count or an index"]);
     check_mdp(with("states", json!("3")), &["states", "expected a non-negative integer"]);
     // A hundred bytes claiming 10^11 actions: an error, not an allocation failure.
     check_mdp(with("actions", json!(100_000_000_000u64)), &["transition row (state 0, action 2) sums to 0"]);
