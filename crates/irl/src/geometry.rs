@@ -19,6 +19,12 @@ pub const CERTIFICATE_TOLERANCE: f64 = 1e-6;
 const WEIGHT_CUTOFF: f64 = 1e-9;
 
 /// The point of the convex hull of some feature expectations closest to `mu_E`.
+///
+/// `distance` is the one certified number (to [`CERTIFICATE_TOLERANCE`]). The weights,
+/// and with them `point`, are as accurate as the cone solver makes them: where the
+/// points are affinely dependent (three on a line, four on a plane in 3-D) many
+/// weightings give nearly the same distance, and `point` can then be off by more than
+/// `distance` is (3.0e-9 and 7.7e-5 off on the unit test's three collinear points).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClosestPoint {
     /// Simplex weights `lambda`, aligned with the input points.
@@ -555,6 +561,19 @@ mod tests {
     }
 
     use super::*;
+
+    #[test]
+    fn on_collinear_points_the_distance_is_certified_and_the_point_near() {
+        // Three points on the x axis; mu_E = (1.5, 1): the closest point is (1.5, 0),
+        // at distance 1, reached by many weightings of the three.
+        let mus = [vec![0.0, 0.0], vec![1.0, 0.0], vec![2.0, 0.0]];
+        let c = closest_point(&mus, &[1.5, 1.0]).unwrap();
+        assert!((c.distance - 1.0).abs() <= 1e-8, "{}", c.distance);
+        let off = ((c.point[0] - 1.5).powi(2) + c.point[1].powi(2)).sqrt();
+        eprintln!("collinear: distance off by {:.1e}, point off by {off:.1e}", (c.distance - 1.0).abs());
+        // The point is only as good as the solver's weights: near, not certified.
+        assert!(off <= 1e-3, "{:?}", c.point);
+    }
     use rand::{RngExt, SeedableRng, rngs::StdRng};
 
     /// The closest point is polished to round-off; the SOCP is good to its 1e-8.

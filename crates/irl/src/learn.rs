@@ -95,7 +95,8 @@ pub struct Iteration {
     /// `||mu_E - mu^(0)||_2` (max-margin's, the same problem over `mu^(0)` alone).
     pub t: f64,
     /// The weights `w^(i)` this policy was planned for, as the paper defines them:
-    /// max-margin's `||w||_2 <= 1`, projection's unnormalised `mu_E - mu_bar^(i-1)`.
+    /// max-margin's `||w||_2 <= 1` (to the cone solver's tolerances, about 1e-8),
+    /// projection's unnormalised `mu_E - mu_bar^(i-1)`.
     /// (The planner receives `w / ||w||_2`, which has the same optimal policies.)
     /// Entry 0 is all zeros: `pi^(0)` is random, not planned.
     pub w: Vec<f64>,

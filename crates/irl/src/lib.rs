@@ -13,7 +13,9 @@
 //!      hull of `mu^(0..i)`;
 //!    - **projection** ([`Method::Projection`], Sec. 3.1): `mu_bar^(i-1)` is the
 //!      orthogonal projection of `mu_E` onto the line through `mu_bar^(i-2)` and
-//!      `mu^(i-1)`, `w^(i) = mu_E - mu_bar^(i-1)`, `t^(i) = ||w^(i)||_2`.
+//!      `mu^(i-1)` (its coefficient clipped to `[0, 1]`, so onto the segment; with an
+//!      optimal planner and an attainable `mu_E` the clip does not act),
+//!      `w^(i) = mu_E - mu_bar^(i-1)`, `t^(i) = ||w^(i)||_2`.
 //! 3. Stop if `t^(i) <= epsilon`.
 //! 4. Plan the optimal policy `pi^(i)` for the reward `R = w^(i) . phi` (any
 //!    [`solvers::Planner`]) and compute `mu^(i)`; go to 2.

@@ -155,6 +155,14 @@ pub enum MdpError {
         /// Largest supported number.
         max: usize,
     },
+    /// Finite reward weights whose reward `w . phi` overflows.
+    #[error("reward weights overflow: w . phi is not finite (weight {index}, the largest, is {value:e})")]
+    WeightOverflow {
+        /// Position of the largest weight in magnitude.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
     /// A reward weight is NaN or infinite.
     #[error("reward weight {index} is {value:?}, expected a finite number")]
     Weight {

@@ -254,11 +254,19 @@ impl Features {
     }
 
     /// `phi(state, action)`; the action is ignored for state features.
+    ///
+    /// # Panics
+    /// If `state` is not below `n_states`, or (state-action features) `action` is not
+    /// below their number of actions: the row would be another pair's.
     #[inline]
     pub fn row(&self, state: usize, action: usize) -> FeatureRow<'_> {
+        assert!(state < self.n_states, "phi: state {state} is out of range (there are {} states)", self.n_states);
         let row = match self.kind {
             FeatureKind::State => state,
-            FeatureKind::StateAction { n_actions } => state * n_actions + action,
+            FeatureKind::StateAction { n_actions } => {
+                assert!(action < n_actions, "phi: action {action} is out of range (there are {n_actions} actions)");
+                state * n_actions + action
+            }
         };
         self.row_at(row)
     }
@@ -294,7 +302,11 @@ impl Features {
     /// the algorithm on the non-zero-reward macrocells only). The storage is kept.
     pub fn select(&self, columns: &[usize]) -> Result<Self> {
         if let Some(&c) = columns.iter().find(|&&c| c >= self.n_features) {
-            return Err(MdpError::Mismatch { what: "selected feature index", got: c, expected: self.n_features });
+            return Err(MdpError::FeatureIndex {
+                row: "the selection".into(),
+                feature: c,
+                n_features: self.n_features,
+            });
         }
         match &self.storage {
             Storage::Dense(values) => {
@@ -326,7 +338,13 @@ impl Features {
         if let Some(index) = w.iter().position(|x| !x.is_finite()) {
             return Err(MdpError::Weight { index, value: w[index] });
         }
-        let values = (0..self.n_rows()).map(|row| self.row_at(row).dot(w)).collect();
+        let values: Vec<f64> = (0..self.n_rows()).map(|row| self.row_at(row).dot(w)).collect();
+        if values.iter().any(|r| !r.is_finite()) {
+            // Finite weights whose products overflow (1e308 twice): named here, where the
+            // cause is, not by the planner as an infinite reward.
+            let index = w.iter().enumerate().fold(0, |m, (i, x)| if x.abs() > w[m].abs() { i } else { m });
+            return Err(MdpError::WeightOverflow { index, value: w[index] });
+        }
         Ok(match self.kind {
             FeatureKind::State => Reward::State(values),
             FeatureKind::StateAction { n_actions } => Reward::StateAction { n_actions, values },
@@ -434,11 +452,18 @@ pub enum Reward {
 
 impl Reward {
     /// `R(state, action)`.
+    ///
+    /// # Panics
+    /// If `state` is not below [`Reward::n_states`], or (state-action rewards) `action`
+    /// is not below `n_actions`: the value would be another pair's.
     #[inline]
     pub fn get(&self, state: usize, action: usize) -> f64 {
         match self {
             Reward::State(r) => r[state],
-            Reward::StateAction { n_actions, values } => values[state * n_actions + action],
+            Reward::StateAction { n_actions, values } => {
+                assert!(action < *n_actions, "reward: action {action} is out of range (there are {n_actions} actions)");
+                values[state * n_actions + action]
+            }
         }
     }
 
@@ -536,6 +561,25 @@ mod tests {
         let f = Features::from_rows(&[vec![1.0]]).unwrap();
         assert!(matches!(f.reward(&[1.0, 2.0]), Err(MdpError::Length { .. })));
         assert!(matches!(f.reward(&[f64::INFINITY]), Err(MdpError::Weight { index: 0, .. })));
+        // Finite weights, an infinite reward: named as an overflow of the weights.
+        let two = Features::state(1, 2, vec![1.0, 1.0]).unwrap();
+        let err = two.reward(&[1e308, 1e308]).unwrap_err();
+        assert_eq!(err, MdpError::WeightOverflow { index: 0, value: 1e308 });
+        assert!(err.to_string().contains("overflow"), "{err}");
+        // Rows of another pair are not handed out.
+        let sa = Features::state_action(2, 2, 1, vec![0.1, 0.2, 0.3, 0.4]).unwrap();
+        assert_eq!(sa.row(1, 1).to_dense(), [0.4]);
+        let message = |f: &dyn Fn()| {
+            let e = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_err();
+            e.downcast_ref::<String>().cloned().unwrap_or_default()
+        };
+        assert!(message(&|| _ = sa.row(0, 2)).contains("action 2 is out of range"));
+        assert!(message(&|| _ = sa.row(2, 0)).contains("state 2 is out of range"));
+        let r = Reward::StateAction { n_actions: 2, values: vec![1.0, 2.0, 3.0, 4.0] };
+        assert!(message(&|| _ = r.get(0, 2)).contains("action 2 is out of range"));
+        // A selection past k names the index.
+        let err = sa.select(&[0, 1]).unwrap_err().to_string();
+        assert!(err.contains("feature 1 of the selection is out of range (there are 1 features)"), "{err}");
     }
 
     /// A dense map and the same map stored sparsely (its non-zeros listed in reverse,
@@ -656,7 +700,7 @@ mod tests {
         assert!(matches!(Features::sparse_state(0, 2, Vec::<[(usize, f64); 0]>::new()), Err(MdpError::NoData(_))));
         assert!(matches!(Features::sparse_state(1, 0, [[]]), Err(MdpError::NoData(_))));
         let f = Features::sparse_state(2, 3, [vec![(2, 1.0)], vec![]]).unwrap();
-        assert!(matches!(f.select(&[3]), Err(MdpError::Mismatch { .. })));
+        assert!(matches!(f.select(&[3]), Err(MdpError::FeatureIndex { feature: 3, n_features: 3, .. })));
         assert!(matches!(f.reward(&[1.0]), Err(MdpError::Length { .. })));
         assert!(matches!(f.reward(&[0.0, f64::NAN, 1.0]), Err(MdpError::Weight { index: 1, .. })));
         assert_eq!(f.reward(&[1.0, 1.0, -1.0]).unwrap(), Reward::State(vec![-1.0, 0.0]));

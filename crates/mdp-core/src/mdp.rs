@@ -272,8 +272,18 @@ impl TabularMdp {
         self.successors.len()
     }
 
-    /// `P(next_state | state, action)` (zero when not stored).
+    /// `P(next_state | state, action)` (zero when not stored, also for a `next_state`
+    /// out of range).
+    ///
+    /// # Panics
+    /// If `state` or `action` is out of range.
     pub fn probability(&self, state: usize, action: usize, next_state: usize) -> f64 {
+        assert!(
+            state < self.n_states() && action < self.n_actions(),
+            "P: (state {state}, action {action}) is out of range ({} states, {} actions)",
+            self.n_states(),
+            self.n_actions()
+        );
         let block = self.block(state);
         match block.successors.binary_search(&(next_state as u32)) {
             Ok(j) => block.row(action)[j],
