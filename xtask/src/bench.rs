@@ -149,7 +149,7 @@ pub fn vs_python(root: &Path) -> Result<(), String> {
         Command::new(cargo).args(["build", "--profile", "dist", "--bin", "apprentice"]).current_dir(root),
         "cargo build",
     )?;
-    let apprentice = root.join("target").join("dist").join("apprentice");
+    let apprentice = crate::dist_apprentice();
     let grid = bench.join("grid.json");
     run(Command::new(&apprentice).args(["gridworld", "--seed", "1", "--out"]).arg(&grid), "apprentice gridworld")?;
 

@@ -43,7 +43,7 @@ enum Command {
     /// (docs/verification.md).
     Prop {
         /// Cases per property (default: each property's own high count).
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
         cases: Option<u32>,
     },
     /// Times `apprentice solve` and `apprentice learn` (whole processes, with peak memory)
@@ -81,6 +81,15 @@ fn bench() -> Result<(), String> {
 /// The cargo that runs xtask (`$CARGO`), else `cargo` from the path.
 fn cargo() -> std::ffi::OsString {
     std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into())
+}
+
+/// The binary `cargo build --profile dist --bin apprentice` writes: under
+/// `$CARGO_TARGET_DIR` when it is set (relative to the workspace root, where the builds
+/// run), else under the workspace's `target`.
+fn dist_apprentice() -> PathBuf {
+    let root = workspace_root();
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), |dir| root.join(dir));
+    target.join("dist").join(format!("apprentice{}", std::env::consts::EXE_SUFFIX))
 }
 
 /// The workspace root (the parent of this crate).

@@ -49,7 +49,7 @@ const FIT_FROM: usize = 128;
 /// Arguments of `cargo xtask scale`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Gridworld sizes N (cells per side), comma-separated, each a positive multiple of 16.
+    /// Gridworld sizes N (cells per side), comma-separated, each a multiple of 16 from 32.
     #[arg(long, value_delimiter = ',', value_parser = parse_size, default_value = "32,64,128,256,512,1024")]
     sizes: Vec<usize>,
     /// Projection iterations of `apprentice learn` (its --max-iterations).
@@ -68,8 +68,11 @@ fn parse_size(text: &str) -> Result<usize, String> {
         .trim()
         .parse()
         .map_err(|_| format!("size {text:?} is not a whole number of cells per side (e.g. --sizes 32,64,128)"))?;
-    if n == 0 || !n.is_multiple_of(MACROCELLS) {
-        return Err(format!("size {n} is not a positive multiple of {MACROCELLS} (macrocells of 16 x 16 cells)"));
+    if n < 2 * MACROCELLS || !n.is_multiple_of(MACROCELLS) {
+        return Err(format!(
+            "size {n} is not a multiple of {MACROCELLS} of at least {} (macrocells of 16 x 16 cells, two per side at least)",
+            2 * MACROCELLS
+        ));
     }
     Ok(n)
 }
@@ -321,7 +324,7 @@ pub fn run(args: &Args) -> Result<(), String> {
     if !status.success() {
         return Err(format!("cargo build --profile dist --bin apprentice failed ({status})"));
     }
-    let apprentice = root.join("target").join("dist").join("apprentice");
+    let apprentice = crate::dist_apprentice();
     let time_file = out.join(".time");
     let time_file = gnu_time(&out).then_some(time_file.as_path());
     if time_file.is_none() {
