@@ -220,15 +220,24 @@ impl Store {
         let mut text = String::new();
         file.read_to_string(&mut text).map_err(err)?;
         let mut lines = Vec::new();
-        let mut skipped = 0;
-        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let mut skipped = Vec::new();
+        for (number, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            // A record is an object with the four fields; anything else (a cut line,
+            // `42`, `{"figure": "fig3"}`) is skipped and counted.
             match serde_json::from_str::<Value>(line) {
-                Ok(v) => lines.push(v),
-                Err(_) => skipped += 1,
+                Ok(v) if ["figure", "config", "index", "run"].iter().all(|f| v.get(f).is_some()) => lines.push(v),
+                _ => skipped.push(number + 1),
             }
         }
-        if skipped > 0 {
-            eprintln!("{}: skipped {skipped} unreadable line(s) (an interrupted write?)", path.display());
+        if !skipped.is_empty() {
+            let shown: Vec<String> = skipped.iter().take(5).map(usize::to_string).collect();
+            eprintln!(
+                "{}: skipped {} line(s) that are not whole records (an interrupted write?): line {}{}",
+                path.display(),
+                skipped.len(),
+                shown.join(", "),
+                if skipped.len() > 5 { ", ..." } else { "" }
+            );
         }
         // A line cut short by a crash must not swallow the next record.
         if !text.is_empty() && !text.ends_with('\n') {
@@ -246,7 +255,17 @@ impl Store {
             }
             let Some(index) = line["index"].as_u64() else { continue };
             if let Ok(run) = serde_json::from_value::<R>(line["run"].clone()) {
-                runs.entry(index as usize).or_insert(run);
+                match runs.entry(index as usize) {
+                    std::collections::btree_map::Entry::Vacant(slot) => _ = slot.insert(run),
+                    std::collections::btree_map::Entry::Occupied(_) => {
+                        // Two shards' files merged twice, or a run appended again: the first
+                        // record stands, and the user is told.
+                        eprintln!(
+                            "{}: {figure} run {index} is recorded more than once; the first is used",
+                            self.path.display()
+                        );
+                    }
+                }
             }
         }
         Ok(runs)
@@ -338,6 +357,22 @@ mod tests {
         assert_eq!(runs.into_iter().collect::<Vec<_>>(), [(0, 5), (1, 7)]);
         let other: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 2})).unwrap();
         assert_eq!(other.len(), 1, "runs of other configs are kept");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn lines_that_are_not_records_are_skipped_and_a_repeated_run_keeps_the_first() {
+        let dir = std::env::temp_dir().join(format!("xtask-records-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("runs.jsonl");
+        let record = |index: u64, run: i64| json!({"figure": "fig3", "config": {"n": 1}, "index": index, "run": run});
+        let text =
+            format!("42\n[1, 2]\n{{\"figure\": \"fig3\"}}\n{}\n{}\n{}\n", record(0, 5), record(0, 9), record(1, 7));
+        std::fs::write(&path, text).unwrap();
+        let store = Store::open(&path).unwrap();
+        assert_eq!(store.lines.len(), 3, "the three non-records are not loaded");
+        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1})).unwrap();
+        assert_eq!(runs.into_iter().collect::<Vec<_>>(), [(0, 5), (1, 7)]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
