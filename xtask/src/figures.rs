@@ -92,7 +92,10 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
     if args.only.is_none_or(|o| o == Only::Fig3) {
         let t = Instant::now();
         let config = if args.quick { Fig3Config::quick() } else { Fig3Config::paper() };
-        let runs = run_missing("fig3", &config, config.runs, args.shard, &store, |i| fig3::run(&config, i))?;
+        let whole = |i: usize, r: &Fig3Run| {
+            r.instance == i && [&r.max_margin, &r.projection].iter().all(|c| c.len() == config.iterations + 1)
+        };
+        let runs = run_missing("fig3", &config, config.runs, args.shard, &store, whole, |i| fig3::run(&config, i))?;
         if let Some(runs) = complete::<Fig3Run>(runs, config.runs, "fig3") {
             let rows = fig3::summarize(&config, &runs);
             let lines = rows.iter().map(|r| format!("{},{},{},{},{}", r.method, r.iteration, r.mean, r.stderr, r.runs));
@@ -105,7 +108,10 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
     if args.only.is_none_or(|o| o == Only::Fig4) {
         let t = Instant::now();
         let config = if args.quick { Fig4Config::quick() } else { Fig4Config::paper() };
-        let runs = run_missing("fig4", &config, config.instances, args.shard, &store, |i| fig4::run(&config, i))?;
+        let whole =
+            |i: usize, r: &Fig4Run| r.instance == i && r.points.iter().map(|p| p.m).eq(config.m_values.iter().copied());
+        let runs =
+            run_missing("fig4", &config, config.instances, args.shard, &store, whole, |i| fig4::run(&config, i))?;
         if let Some(runs) = complete::<Fig4Run>(runs, config.instances, "fig4") {
             let rows = fig4::summarize(&config, &runs);
             let lines = rows.iter().map(|r| format!("{},{},{},{},{}", r.method, r.m, r.mean, r.stderr, r.instances));
@@ -125,7 +131,11 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
         let t = Instant::now();
         let config = if args.quick { Fig4MethodsConfig::quick() } else { Fig4MethodsConfig::paper() };
         let total = config.base.instances;
-        let runs = run_missing("fig4-methods", &config, total, args.shard, &store, |i| fig4_methods::run(&config, i))?;
+        let whole = |i: usize, r: &Fig4MethodsRun| {
+            r.instance == i && r.points.iter().map(|p| p.m).eq(config.base.m_values.iter().copied())
+        };
+        let runs =
+            run_missing("fig4-methods", &config, total, args.shard, &store, whole, |i| fig4_methods::run(&config, i))?;
         if let Some(runs) = complete::<Fig4MethodsRun>(runs, total, "fig4-methods") {
             let rows = fig4_methods::summarize(&config, &runs);
             let lines = rows.iter().map(|r| format!("{},{},{},{},{}", r.method, r.m, r.mean, r.stderr, r.instances));
@@ -167,15 +177,17 @@ fn complete<R>(runs: BTreeMap<usize, R>, total: usize, figure: &str) -> Option<V
     }
 }
 
-/// Loads the finished runs of `figure` with this `config`, runs the missing ones that
-/// belong to the shard in parallel, appending each to the store as it finishes, and
-/// returns every finished run by index.
+/// Loads the finished runs of `figure` with this `config` (those `whole` accepts for
+/// their index: a record that parses but has the wrong shape, a curve cut short, is
+/// not used), runs the missing ones that belong to the shard in parallel, appending
+/// each to the store as it finishes, and returns every finished run by index.
 fn run_missing<C, R>(
     figure: &str,
     config: &C,
     total: usize,
     shard: Option<Shard>,
     store: &Store,
+    whole: impl Fn(usize, &R) -> bool,
     run: impl Fn(usize) -> experiments::Result<R> + Sync,
 ) -> Result<BTreeMap<usize, R>, String>
 where
@@ -183,7 +195,7 @@ where
     R: Serialize + DeserializeOwned + Send,
 {
     let config_json = serde_json::to_value(config).map_err(|e| e.to_string())?;
-    let mut finished: BTreeMap<usize, R> = store.finished(figure, &config_json)?;
+    let mut finished: BTreeMap<usize, R> = store.finished(figure, &config_json, whole)?;
     finished.retain(|&i, _| i < total);
     let todo: Vec<usize> =
         (0..total).filter(|&i| shard.is_none_or(|s| s.includes(i)) && !finished.contains_key(&i)).collect();
@@ -247,14 +259,24 @@ impl Store {
         Ok(Self { path: path.to_owned(), file: Mutex::new(file), lines })
     }
 
-    fn finished<R: DeserializeOwned>(&self, figure: &str, config: &Value) -> Result<BTreeMap<usize, R>, String> {
+    fn finished<R: DeserializeOwned>(
+        &self,
+        figure: &str,
+        config: &Value,
+        whole: impl Fn(usize, &R) -> bool,
+    ) -> Result<BTreeMap<usize, R>, String> {
         let mut runs = BTreeMap::new();
+        let mut malformed = 0;
         for line in &self.lines {
             if line["figure"] != figure || &line["config"] != config {
                 continue;
             }
             let Some(index) = line["index"].as_u64() else { continue };
-            if let Ok(run) = serde_json::from_value::<R>(line["run"].clone()) {
+            let run = serde_json::from_value::<R>(line["run"].clone()).ok().filter(|r| whole(index as usize, r));
+            if run.is_none() {
+                malformed += 1;
+            }
+            if let Some(run) = run {
                 match runs.entry(index as usize) {
                     std::collections::btree_map::Entry::Vacant(slot) => _ = slot.insert(run),
                     std::collections::btree_map::Entry::Occupied(_) => {
@@ -267,6 +289,12 @@ impl Store {
                     }
                 }
             }
+        }
+        if malformed > 0 {
+            eprintln!(
+                "{}: {malformed} {figure} record(s) of this configuration do not hold a whole run; run again",
+                self.path.display()
+            );
         }
         Ok(runs)
     }
@@ -348,14 +376,14 @@ mod tests {
         let b = json!({"figure": "fig3", "config": {"n": 2}, "index": 0, "run": 6});
         std::fs::write(&path, format!("{a}\n{b}\n{{\"figure\": \"fig3\", \"conf")).unwrap();
         let store = Store::open(&path).unwrap();
-        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1})).unwrap();
+        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1}), |_, _| true).unwrap();
         assert_eq!(runs.into_iter().collect::<Vec<_>>(), [(0, 5)]);
         store.append(&json!({"figure": "fig3", "config": {"n": 1}, "index": 1, "run": 7})).unwrap();
         drop(store);
         let store = Store::open(&path).unwrap();
-        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1})).unwrap();
+        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1}), |_, _| true).unwrap();
         assert_eq!(runs.into_iter().collect::<Vec<_>>(), [(0, 5), (1, 7)]);
-        let other: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 2})).unwrap();
+        let other: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 2}), |_, _| true).unwrap();
         assert_eq!(other.len(), 1, "runs of other configs are kept");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -371,8 +399,12 @@ mod tests {
         std::fs::write(&path, text).unwrap();
         let store = Store::open(&path).unwrap();
         assert_eq!(store.lines.len(), 3, "the three non-records are not loaded");
-        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1})).unwrap();
+        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1}), |_, _| true).unwrap();
         assert_eq!(runs.into_iter().collect::<Vec<_>>(), [(0, 5), (1, 7)]);
+        // A record that parses but is not a whole run (here: a run of 5) is passed
+        // over, and a later whole one of the same index is used.
+        let runs: BTreeMap<usize, i64> = store.finished("fig3", &json!({"n": 1}), |_, &r| r != 5).unwrap();
+        assert_eq!(runs.into_iter().collect::<Vec<_>>(), [(0, 9), (1, 7)]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
