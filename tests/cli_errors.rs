@@ -308,6 +308,15 @@ fn kill(signal: rustix::process::Signal, pid: u32) {
     rustix::process::kill_process(pid, signal).expect("the signal is sent");
 }
 
+/// A scratch directory holding `grid.json`, a gridworld of `size` and `macrocell`.
+#[cfg(unix)]
+fn scratch_gridworld(size: &str, macrocell: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = scratch();
+    let grid = dir.path().join("grid.json");
+    common::run_ok(&["gridworld", "--size", size, "--macrocell", macrocell, "--out", grid.to_str().unwrap()]);
+    (dir, grid)
+}
+
 /// SIGTERM while `sample` writes into a FIFO that nobody reads: the finished file waits
 /// in a private directory of `$TMPDIR` while opening the FIFO blocks, for ever, so the
 /// signal always arrives during the write. The directory is removed and the process
@@ -316,9 +325,7 @@ fn kill(signal: rustix::process::Signal, pid: u32) {
 #[test]
 fn a_signal_during_a_write_removes_its_private_directory() {
     use std::os::unix::process::ExitStatusExt;
-    let dir = scratch();
-    let grid = dir.path().join("grid.json");
-    common::run_ok(&["gridworld", "--size", "8", "--macrocell", "4", "--out", grid.to_str().unwrap()]);
+    let (dir, grid) = scratch_gridworld("8", "4");
     let tmpdir = dir.path().join("tmp");
     std::fs::create_dir(&tmpdir).unwrap();
     let fifo = dir.path().join("demos.fifo");
@@ -349,9 +356,7 @@ fn a_signal_during_a_write_removes_its_private_directory() {
 #[cfg(unix)]
 #[test]
 fn a_signal_during_a_write_leaves_no_partial_file() {
-    let dir = scratch();
-    let grid = dir.path().join("grid.json");
-    common::run_ok(&["gridworld", "--size", "32", "--macrocell", "8", "--out", grid.to_str().unwrap()]);
+    let (dir, grid) = scratch_gridworld("32", "8");
     let out = dir.path().join("demos.json");
     let (grid, out_path) = (grid.to_str().unwrap(), out.to_str().unwrap());
     for _ in 0..5 {
