@@ -83,7 +83,7 @@ fn bad_probabilities() {
     check_mdp(file, &["transition row (state 2, action 1) sums to 1.3"]);
     let mut file = valid();
     file["transitions"].as_array_mut().unwrap().remove(4);
-    check_mdp(file, &["transition row (state 1, action 1) sums to 0"]);
+    check_mdp(file, &["transition row (state 1, action 1) is missing"]);
 }
 
 #[test]
@@ -147,7 +147,7 @@ fn bad_indices() {
     check_mdp_text(&huge, &["states: 3e32 is too large for a count or an index"]);
     check_mdp(with("states", json!("3")), &["states", "expected a non-negative integer"]);
     // A hundred bytes claiming 10^11 actions: an error, not an allocation failure.
-    check_mdp(with("actions", json!(100_000_000_000u64)), &["transition row (state 0, action 2) sums to 0"]);
+    check_mdp(with("actions", json!(100_000_000_000u64)), &["transition row (state 0, action 2) is missing"]);
 }
 
 #[test]

@@ -65,6 +65,16 @@ pub enum MdpError {
         /// The sum found.
         sum: f64,
     },
+    /// No transition is given for one `(state, action)` pair.
+    #[error(
+        "transition row (state {state}, action {action}) is missing: every state needs a distribution over next states for every action"
+    )]
+    MissingRow {
+        /// Source state.
+        state: usize,
+        /// Action.
+        action: usize,
+    },
     /// The initial distribution has the wrong length.
     #[error("initial distribution has {got} entries, expected {expected} (one per state)")]
     InitialLength {

@@ -162,7 +162,7 @@ impl TabularMdp {
                 .find(|((s, a), p)| p.is_none_or(|&(ps, pa)| (ps as usize, pa as usize) != (*s, *a)))
                 .map(|(row, _)| row)
                 .expect("fewer entries than rows leaves a row without one");
-            return Err(MdpError::RowSum { state: missing.0, action: missing.1, sum: 0.0 });
+            return Err(MdpError::MissingRow { state: missing.0, action: missing.1 });
         }
         sort_entries(&mut entries);
 
@@ -206,7 +206,11 @@ impl TabularMdp {
             }
             for (action, &sum) in sums.iter().enumerate() {
                 if (sum - 1.0).abs() > SUM_TOLERANCE {
-                    return Err(MdpError::RowSum { state: state as usize, action, sum });
+                    let state = state as usize;
+                    if here.iter().all(|e| e.2 as usize != action) {
+                        return Err(MdpError::MissingRow { state, action });
+                    }
+                    return Err(MdpError::RowSum { state, action, sum });
                 }
             }
             offsets.push(successors.len());
@@ -484,7 +488,7 @@ mod tests {
         let err = TabularMdp::new(2, 1, 0.9, vec![0.5, 0.5], [ok(0, 0), t(1, 0, 0, 0.6), t(1, 0, 1, 0.7)]).unwrap_err();
         assert_eq!(err, MdpError::RowSum { state: 1, action: 0, sum: 0.6 + 0.7 });
         let err = TabularMdp::new(2, 1, 0.9, vec![0.5, 0.5], [ok(0, 0)]).unwrap_err();
-        assert!(matches!(err, MdpError::RowSum { state: 1, action: 0, .. }));
+        assert_eq!(err, MdpError::MissingRow { state: 1, action: 0 });
         let err = TabularMdp::new(2, 1, 1.0, vec![0.5, 0.5], [ok(0, 0), ok(1, 0)]).unwrap_err();
         assert_eq!(err, MdpError::Discount(1.0));
         let err = TabularMdp::new(2, 1, 0.5, vec![0.5, 0.6], [ok(0, 0), ok(1, 0)]).unwrap_err();
@@ -496,9 +500,16 @@ mod tests {
         assert!(matches!(TabularMdp::new(0, 1, 0.5, vec![], []), Err(MdpError::Empty { .. })));
         // A huge action count is a missing row, found without allocating per action.
         let err = TabularMdp::new(2, 100_000_000_000, 0.5, vec![0.5, 0.5], [ok(0, 0), ok(1, 0)]).unwrap_err();
-        assert_eq!(err, MdpError::RowSum { state: 0, action: 1, sum: 0.0 });
+        assert_eq!(err, MdpError::MissingRow { state: 0, action: 1 });
         let err = TabularMdp::new(2, 2, 0.5, vec![0.5, 0.5], [ok(0, 0), ok(0, 1), ok(1, 1)]).unwrap_err();
-        assert_eq!(err, MdpError::RowSum { state: 1, action: 0, sum: 0.0 });
+        assert_eq!(err, MdpError::MissingRow { state: 1, action: 0 });
+        // As many entries as rows, one row missing and one given twice: still missing.
+        let err = TabularMdp::new(2, 2, 0.5, vec![0.5, 0.5], [ok(0, 0), ok(0, 1), t(1, 1, 0, 0.5), t(1, 1, 1, 0.5)])
+            .unwrap_err();
+        assert_eq!(err, MdpError::MissingRow { state: 1, action: 0 });
+        // A row of zero probabilities is given, and sums to 0.
+        let err = TabularMdp::new(1, 1, 0.5, vec![1.0], [t(0, 0, 0, 0.0)]).unwrap_err();
+        assert_eq!(err, MdpError::RowSum { state: 0, action: 0, sum: 0.0 });
         // Repeated entries summing to 1 + 2e-16 are stored as 1.
         let mdp = TabularMdp::new(1, 1, 0.5, vec![1.0], [t(0, 0, 0, 0.5), t(0, 0, 0, 0.5000000000000002)]).unwrap();
         assert!(mdp.probability(0, 0, 0) <= 1.0);
