@@ -20,11 +20,15 @@ const WEIGHT_CUTOFF: f64 = 1e-9;
 
 /// The point of the convex hull of some feature expectations closest to `mu_E`.
 ///
-/// `distance` is the one certified number (to [`CERTIFICATE_TOLERANCE`]). The weights,
-/// and with them `point`, are as accurate as the cone solver makes them: where the
-/// points are affinely dependent (three on a line, four on a plane in 3-D) many
-/// weightings give nearly the same distance, and `point` can then be off by more than
-/// `distance` is (3.0e-9 and 7.7e-5 off on the unit test's three collinear points).
+/// `distance` is certified (to [`CERTIFICATE_TOLERANCE`]) by the cone solver's
+/// primal-dual bracket, and `weights` are, in the normal case, those of Wolfe's
+/// active-set method, whose point meets the optimality condition `(mu_j - point) .
+/// (mu_E - point) <= 0` for every `j` to round-off (tested to `1e-12` of `max_j ||mu_j
+/// - mu_E||^2`, also on affinely dependent points). Only if that method stalls on
+/// round-off are the weights the cone solver's (polished on its optimal face), which
+/// are good to its `1e-8` and no better: where the points are affinely dependent many
+/// weightings give nearly the same distance, and the point can then be off by more
+/// than the distance is (7.7e-5 and 3.0e-9 on three collinear points).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClosestPoint {
     /// Simplex weights `lambda`, aligned with the input points.
@@ -258,9 +262,11 @@ pub(crate) fn max_margin_with(
 /// cleaned (negatives and entries below 1e-9 of the largest set to zero, then
 /// renormalised) and polished: on the optimal face that strict complementarity
 /// names (`lambda_j` above its dual), the exact affine projection is solved by least
-/// squares and kept if it stays in the simplex and is no farther.
-/// `point` and `distance` are recomputed from the final weights, so the three fields
-/// agree exactly. Errors if the points are empty, of different
+/// squares and kept if it stays in the simplex and is no farther. Then Wolfe's
+/// min-norm-point algorithm solves the problem exactly (to round-off) and its weights
+/// replace these whenever it ends; the cone solver's bracket still certifies the
+/// distance. `point` and `distance` are recomputed from the final weights, so the
+/// three fields agree exactly. Errors if the points are empty, of different
 /// lengths, non-finite or beyond `1e150` in absolute value (where distances would
 /// overflow), or if the solver does not return a certified optimum.
 pub fn closest_point(mus: &[Vec<f64>], mu_expert: &[f64]) -> Result<ClosestPoint> {
@@ -346,6 +352,15 @@ pub(crate) fn closest_point_with(
     {
         weights = polished;
     }
+    // Where the points are nearly affinely dependent the interior-point support can
+    // carry spurious points, and then the face's projection leaves the simplex.
+    // Wolfe's active-set method finds the exact face from scratch, and its answer meets
+    // the optimality condition to round-off, so it is taken whenever it ends. (Its
+    // distance cannot be compared with the others': the distance is flat to second
+    // order at the optimum, so weights off by 1e-12 give the same distance to the bit.)
+    if let Some(exact) = min_norm_point(&d) {
+        weights = exact;
+    }
     // Certificate: the duals of the rows `D lambda - y = 0` are the max-margin `w`
     // (up to sign; both signs give valid bounds), and `-y / ||y||` from the cleaned
     // point is another candidate.
@@ -394,6 +409,118 @@ fn polish(d: &[Vec<f64>], weights: &[f64]) -> Option<Vec<f64>> {
         return None;
     }
     clean_simplex(&polished)
+}
+
+/// Relative tests of [`min_norm_point`]: optimality (`x . x - min_j d_j . x`, against
+/// `max_j ||d_j||^2`) and positive weights.
+const WOLFE_OPTIMALITY: f64 = 1e-14;
+const WOLFE_POSITIVE: f64 = 1e-12;
+
+/// Wolfe's min-norm-point algorithm (P. Wolfe, *Finding the nearest point in a
+/// polytope*, Math. Programming 11, 1976): the simplex weights of the point of the
+/// hull of `d` nearest the origin. An active-set method: its set `S` (the corral)
+/// stays affinely independent; each major cycle adds the point most opposed to the
+/// current `x`, each minor cycle moves to the affine hull's nearest point or, if that
+/// leaves the simplex, as far towards it as the simplex allows, dropping the weights
+/// that reach zero. It ends when no point is beyond the plane through `x` normal to
+/// it: the optimality condition `d_j . x >= x . x` for all `j`, to round-off. `None`
+/// if round-off stalls it (the caller keeps its other answer).
+fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
+    let n = d.len();
+    let squares: Vec<f64> = d.iter().map(|x| dot(x, x)).collect();
+    let largest = squares.iter().copied().fold(0.0, f64::max);
+    let first = (0..n).min_by(|&a, &b| squares[a].total_cmp(&squares[b]))?;
+    let (mut corral, mut lambda) = (vec![first], vec![1.0]);
+    let mut x = d[first].clone();
+    // Each major cycle lowers ||x|| strictly (Wolfe's theorem), so no corral repeats;
+    // the cap only bounds a run that round-off stalls.
+    for _ in 0..10 * n + 100 {
+        let (j, v) = (0..n).map(|j| (j, dot(&d[j], &x))).min_by(|a, b| a.1.total_cmp(&b.1))?;
+        if dot(&x, &x) - v <= WOLFE_OPTIMALITY * largest {
+            let mut weights = vec![0.0; n];
+            corral.iter().zip(&lambda).for_each(|(&i, &l)| weights[i] = l);
+            return Some(weights);
+        }
+        if corral.contains(&j) {
+            return None;
+        }
+        corral.push(j);
+        lambda.push(0.0);
+        loop {
+            let alpha = affine_minimizer(d, &corral)?;
+            if alpha.iter().all(|&a| a > WOLFE_POSITIVE) {
+                lambda = alpha;
+                break;
+            }
+            // The largest step from lambda towards alpha that stays in the simplex.
+            let (hit, theta) = lambda
+                .iter()
+                .zip(&alpha)
+                .enumerate()
+                .filter(|(_, (_, a))| **a <= WOLFE_POSITIVE)
+                .map(|(i, (&l, &a))| (i, if l - a > 0.0 { l / (l - a) } else { 0.0 }))
+                .min_by(|a, b| a.1.total_cmp(&b.1))?;
+            if corral[hit] == j && theta == 0.0 {
+                return None;
+            }
+            lambda.iter_mut().zip(&alpha).for_each(|(l, a)| *l = (1.0 - theta) * *l + theta * a);
+            lambda[hit] = 0.0;
+            let kept: Vec<(usize, f64)> =
+                corral.iter().copied().zip(lambda.iter().copied()).filter(|&(_, l)| l > WOLFE_POSITIVE).collect();
+            corral = kept.iter().map(|&(i, _)| i).collect();
+            lambda = kept.iter().map(|&(_, l)| l).collect();
+            if corral.is_empty() {
+                return None;
+            }
+            let sum: f64 = lambda.iter().sum();
+            lambda.iter_mut().for_each(|l| *l /= sum);
+        }
+        x = vec![0.0; d[0].len()];
+        for (&i, &l) in corral.iter().zip(&lambda) {
+            x.iter_mut().zip(&d[i]).for_each(|(xi, di)| *xi += l * di);
+        }
+    }
+    None
+}
+
+/// The weights (summing to one, aligned with `corral`) of the point of the affine hull
+/// of `d[corral]` nearest the origin: `d_r + E beta` with `E = [d_j - d_r]`, `r` the
+/// first of the corral, `beta` the least-squares solution by a QR factorisation of
+/// `E` (classical Gram-Schmidt, orthogonalised twice). `None` if the points are
+/// affinely dependent to `1e-12`.
+fn affine_minimizer(d: &[Vec<f64>], corral: &[usize]) -> Option<Vec<f64>> {
+    let base = &d[corral[0]];
+    let m = corral.len() - 1;
+    let mut q: Vec<Vec<f64>> = Vec::with_capacity(m);
+    let mut r = vec![0.0; m * m];
+    for (c, &j) in corral[1..].iter().enumerate() {
+        let mut v: Vec<f64> = d[j].iter().zip(base).map(|(a, b)| a - b).collect();
+        let length = norm(&v);
+        for _ in 0..2 {
+            for (i, qi) in q.iter().enumerate() {
+                let h = dot(qi, &v);
+                r[i * m + c] += h;
+                v.iter_mut().zip(qi).for_each(|(vk, qk)| *vk -= h * qk);
+            }
+        }
+        let rest = norm(&v);
+        if !(rest > 1e-12 * length) {
+            return None;
+        }
+        r[c * m + c] = rest;
+        v.iter_mut().for_each(|vk| *vk /= rest);
+        q.push(v);
+    }
+    // R beta = -Q' d_r, by back substitution.
+    let mut beta: Vec<f64> = q.iter().map(|qi| -dot(qi, base)).collect();
+    for i in (0..m).rev() {
+        let known: f64 = (i + 1..m).map(|c| r[i * m + c] * beta[c]).sum();
+        beta[i] = (beta[i] - known) / r[i * m + i];
+    }
+    let mut weights = Vec::with_capacity(m + 1);
+    weights.push(1.0 - beta.iter().sum::<f64>());
+    weights.extend(beta);
+    Some(weights)
 }
 
 /// Solves the `m x m` system stored row-major with its right-hand side as column
@@ -563,16 +690,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn on_collinear_points_the_distance_is_certified_and_the_point_near() {
+    fn on_collinear_points_the_distance_and_the_point_are_exact() {
         // Three points on the x axis; mu_E = (1.5, 1): the closest point is (1.5, 0),
-        // at distance 1, reached by many weightings of the three.
+        // at distance 1, reached by many weightings of the three. (The cone solver's
+        // weights alone were 7.7e-5 off in the point and 3.0e-9 in the distance.)
         let mus = [vec![0.0, 0.0], vec![1.0, 0.0], vec![2.0, 0.0]];
         let c = closest_point(&mus, &[1.5, 1.0]).unwrap();
-        assert!((c.distance - 1.0).abs() <= 1e-8, "{}", c.distance);
+        assert!((c.distance - 1.0).abs() <= 1e-15, "{}", c.distance);
         let off = ((c.point[0] - 1.5).powi(2) + c.point[1].powi(2)).sqrt();
-        eprintln!("collinear: distance off by {:.1e}, point off by {off:.1e}", (c.distance - 1.0).abs());
-        // The point is only as good as the solver's weights: near, not certified.
-        assert!(off <= 1e-3, "{:?}", c.point);
+        assert!(off <= 1e-15, "{:?}", c.point);
     }
     use rand::{RngExt, SeedableRng, rngs::StdRng};
 
@@ -615,6 +741,94 @@ mod tests {
         // One point, and points all equal to mu_E.
         check_closest(&[vec![1.0, 2.0]], &[0.0, 0.0], &[1.0, 2.0], 5f64.sqrt());
         check_closest(&[vec![1.0, 2.0], vec![1.0, 2.0]], &[1.0, 2.0], &[1.0, 2.0], 0.0);
+    }
+
+    /// How far the point of `weights` is from the hull's closest to `e`: the largest
+    /// `(mu_j - p) . (e - p)` (the optimality condition of a projection onto a convex
+    /// set, which is `<= 0` for every `j` exactly at the closest point), over
+    /// `max_j ||mu_j - e||^2`.
+    fn violation(mus: &[Vec<f64>], e: &[f64], weights: &[f64]) -> f64 {
+        let p = combination(mus, weights);
+        let to_e: Vec<f64> = e.iter().zip(&p).map(|(a, b)| a - b).collect();
+        let size = mus.iter().map(|mu| mu.iter().zip(e).map(|(a, b)| (a - b).powi(2)).sum::<f64>()).fold(0.0, f64::max);
+        let worst = mus.iter().map(|mu| dot(&mu.iter().zip(&p).map(|(a, b)| a - b).collect::<Vec<_>>(), &to_e));
+        worst.fold(f64::NEG_INFINITY, f64::max) / size
+    }
+
+    #[test]
+    fn nearly_dependent_points_get_the_exact_closest_point() {
+        // mu_E and the 15 mu^(i) of a projection run (`apprentice learn --exact-expert
+        // --method projection --seed 13` on a random 7-feature MDP, gamma = 0.99, found by
+        // an outside review): the cone solver's support carried three spurious points,
+        // so the face's projection left the simplex and the distance was 3.9e-7 (1.1e-4
+        // relative) above the exact one, (mu_9 - p) . (mu_E - p) = 9.3e-5 > 0.
+        let e = [
+            43.63462323902048,
+            27.291568934738738,
+            39.53140947799874,
+            26.623154795687295,
+            55.58901952860782,
+            10.789711346458157,
+            53.587647871406595,
+        ];
+        #[rustfmt::skip]
+        let mus = [
+            [31.717931458578505, 27.99527897964364, 22.290200827737053, 17.98865408380657, 37.85994980429576, 35.6157443861746, 40.08934971483467],
+            [42.63437745993469, 27.797421217304763, 39.378280706503055, 26.635377033528556, 56.57268359004704, 10.471673649013136, 53.30277048103175],
+            [50.989695157174936, 23.094410394980546, 32.32558643321584, 15.412740703450783, 32.420983173918714, 32.870544299302125, 35.13384435859949],
+            [37.73788548155599, 26.765471702413684, 49.28590488710441, 30.761139964200943, 34.91954721490163, 26.041821646950684, 60.01656511947871],
+            [50.302679342196086, 22.344171461738785, 38.91069695735658, 16.209434511942714, 45.05869185026091, 10.920425880536337, 48.753078234025516],
+            [50.8044471683478, 27.426556808248524, 36.8381669132675, 22.895625174405893, 55.53848377912894, 10.624426714821853, 52.30460394694441],
+            [37.13264091891109, 25.93784822124883, 48.63325018028134, 31.101089527555924, 39.47576678553643, 22.93706488475158, 61.27908167385583],
+            [43.74444072873021, 27.30593772119683, 39.39016136284916, 26.566982312826074, 55.48428094188575, 10.640067571892473, 53.62733458375601],
+            [16.590435319477383, 30.956151234852356, 48.469227098100404, 47.555329108902164, 23.21983574527702, 65.13370837396894, 25.465524685177428],
+            [20.73199839904221, 20.186296997783785, 59.31570744934603, 28.430857106729, 37.65872343441536, 43.14668231247715, 34.728470023882515],
+            [30.940016707976994, 30.05793950662701, 43.06122323648161, 26.593717852938074, 57.83501925082231, 21.919868587852022, 54.15574315720003],
+            [39.435178089784216, 27.047049683556093, 40.47621913847153, 26.971361656837924, 57.93023834162582, 14.43184778565653, 53.603124630013866],
+            [42.53145969722177, 27.726131047672464, 39.46855429609782, 26.7115618268715, 56.63355812228486, 10.582984725352695, 53.26403245639545],
+            [50.62089879520794, 27.415715455027108, 36.98967603111474, 23.012601696761042, 55.65516311787053, 10.76795745740191, 52.284348989575314],
+            [43.63422140126519, 27.290186741838003, 39.529308311848844, 26.62450748555824, 55.58894058237614, 10.791200822839027, 53.590542338116364],
+        ];
+        let mus: Vec<Vec<f64>> = mus.iter().map(|m| m.to_vec()).collect();
+        let cp = closest_point(&mus, &e).unwrap();
+        let v = violation(&mus, &e, &cp.weights);
+        assert!(v <= 1e-13, "violation {v:e}, distance {}", cp.distance);
+        assert!(cp.weights.iter().all(|&w| w >= 0.0) && (cp.weights.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        // The support is the optimal face: five points, each with its weight.
+        assert_eq!(cp.weights.iter().filter(|&&w| w > 0.0).count(), 5, "{:?}", cp.weights);
+    }
+
+    #[test]
+    fn the_closest_point_meets_its_optimality_condition_on_random_and_degenerate_sets() {
+        let mut rng = StdRng::seed_from_u64(5);
+        let mut worst: f64 = 0.0;
+        for case in 0..300 {
+            let k = 1 + case % 6;
+            let n = 1 + rng.random_range(0..3 * k + 4);
+            let mut mus: Vec<Vec<f64>> =
+                (0..n).map(|_| (0..k).map(|_| 100.0 * rng.random::<f64>()).collect()).collect();
+            // Every third set: points on a random line or plane through the first, or
+            // repeated, which makes the conic support ambiguous.
+            if case % 3 == 0 && n > 2 {
+                let dirs: Vec<Vec<f64>> = (0..2).map(|_| (0..k).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
+                let base = mus[0].clone();
+                for mu in mus.iter_mut().skip(1) {
+                    let (a, b) =
+                        (rng.random::<f64>() * 50.0, if case % 2 == 0 { 0.0 } else { rng.random::<f64>() * 50.0 });
+                    *mu = (0..k).map(|i| base[i] + a * dirs[0][i] + b * dirs[1][i]).collect();
+                }
+                mus[n - 1] = mus[1].clone();
+            }
+            // mu_E outside, near, or inside the hull.
+            let centre = combination(&mus, &vec![1.0 / n as f64; n]);
+            let spread = [30.0, 1e-3, 0.0][case % 3];
+            let e: Vec<f64> = centre.iter().map(|c| c + spread * (rng.random::<f64>() - 0.5)).collect();
+            let cp = closest_point(&mus, &e).unwrap();
+            assert!(cp.weights.iter().all(|&w| w >= 0.0) && (cp.weights.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+            worst = worst.max(violation(&mus, &e, &cp.weights));
+        }
+        eprintln!("worst optimality violation {worst:e}");
+        assert!(worst <= 1e-12, "{worst:e}");
     }
 
     #[test]

@@ -50,7 +50,9 @@
 //! hold relative to the problem's size. The closest-point QP is solved in its
 //! second-order-cone form (minimise `r >= ||M lambda - mu_E||_2`), because with the
 //! squared norm as objective an absolute gap of 1e-8 would pin the distance only to
-//! 1e-4 near convergence; its weights are then polished on the optimal face.
+//! 1e-4 near convergence; its weights are then polished on the optimal face, and
+//! replaced by those of Wolfe's min-norm-point algorithm (an exact active-set method),
+//! which meets the problem's optimality condition to round-off.
 //!
 //! *Certificates.* The two problems are dual to each other, and any `w` with
 //! `||w||_2 <= 1` and any simplex weights `lambda` bracket the common optimum:

@@ -616,9 +616,9 @@ fn check_output_mixture(p: &Problem) -> Result<(), TestCaseError> {
         let scale = 1.0 / (1.0 - b.gamma);
         prop_assert!(norm(&diff(&mu_mix, &learned.point)) <= 1e-9 * scale, "{:?}: mixture mu is not its point", method);
         // The reduction keeps the closest point: the mixture is as close as the QP's
-        // answer (both are near-optimal to the solver's accuracy; the point itself is
-        // unique, but two near-optimal answers may differ by more than their distances).
-        let qp = SOCP_SLACK * scale;
+        // answer over the distinct points (both exact to round-off: Wolfe's active-set
+        // method polishes the cone solver's answer).
+        let qp = ROUND_OFF * scale;
         prop_assert!(
             (learned.distance - closest.distance).abs() <= qp,
             "{:?}: mixture at {}, closest point at {}",
@@ -630,8 +630,8 @@ fn check_output_mixture(p: &Problem) -> Result<(), TestCaseError> {
         // no returned mu^(j) lies beyond the plane through it normal to mu_E - point,
         // `(mu^(j) - point) . (mu_E - point) <= 0` (the optimality condition of a
         // projection onto a convex set). A point merely in the hull and closer than the
-        // method's own (such as mu_bar) fails it. Slack: the QP's accuracy times the
-        // diameter.
+        // method's own (such as mu_bar) fails it. Slack: round-off times the diameter
+        // (with the cone solver's answer alone it had to be its 1e-8 accuracy times it).
         let to_expert = diff(&b.mu_expert, &learned.point);
         let optimality = qp * diameter(b.k, b.gamma);
         for (j, mu) in distinct.iter().enumerate() {
