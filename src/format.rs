@@ -72,7 +72,7 @@ pub struct MdpJson {
     /// Number of actions.
     #[serde(deserialize_with = "integer")]
     pub actions: usize,
-    /// Discount factor in `[0, 1)`.
+    /// Discount factor in `[0, MAX_DISCOUNT]`.
     pub discount: f64,
     /// Initial distribution, one entry per state.
     pub initial: Vec<f64>,
@@ -269,6 +269,26 @@ fn is_npz(path: &Path, bytes: &[u8]) -> bool {
     is_zip || path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npz"))
 }
 
+/// The largest discount the tool accepts, `1 - 1e-8`. Round-off in the planners and
+/// the evaluators grows as `1 / (1 - gamma)`: on a 3-state MDP `solve` matched exact
+/// rational arithmetic to 2.7e-9 relative at `1 - 1e-8`, to 3.9e-5 at `1 - 1e-12`,
+/// and at `1 - 1e-15` value iteration could not certify an answer at all.
+pub const MAX_DISCOUNT: f64 = 1.0 - 1e-8;
+
+/// Refuses a discount in `(MAX_DISCOUNT, 1)`, naming `what` (the field or the flag);
+/// others are left to the MDP's own check.
+pub fn check_discount(what: &str, gamma: f64) -> std::result::Result<(), String> {
+    if gamma > MAX_DISCOUNT && gamma < 1.0 {
+        return Err(format!(
+            "{what} {} is too close to 1: at most 1 - 1e-8 = {} is accepted (the planners' round-off grows \
+             as 1 / (1 - discount), and beyond that their answers are not reliable)",
+            shown(gamma),
+            shown(MAX_DISCOUNT)
+        ));
+    }
+    Ok(())
+}
+
 /// Reads an MDP file: `.npz` by extension (or by its zip signature), JSON otherwise.
 pub fn read_mdp(path: &Path) -> Result<MdpFile> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::Io { path: path.to_owned(), source })?;
@@ -380,6 +400,7 @@ pub fn mdp_from_json(path: &Path, json: MdpJson) -> Result<MdpFile> {
         next_state: next as usize,
         probability: p,
     });
+    check_discount("discount", json.discount).map_err(|why| FormatError::invalid(path, why))?;
     let mdp = TabularMdp::new(json.states, json.actions, json.discount, json.initial, transitions)
         .map_err(|e| FormatError::invalid(path, mdp_message(e)))?;
     let n_rows = match &json.features {
@@ -604,6 +625,7 @@ fn read_npz<R: Read + Seek>(path: &Path, reader: R) -> Result<MdpFile> {
             }
         }
     }
+    check_discount("discount", discount[0]).map_err(|why| FormatError::invalid(path, why))?;
     let mdp = TabularMdp::new(n_states, n_actions, discount[0], initial, transitions).map_err(|e| match e {
         MdpError::Probability { state, action, next_state, probability, .. } => FormatError::invalid(
             path,

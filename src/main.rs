@@ -146,7 +146,7 @@ struct GridworldArgs {
     /// Probability that an action fails and a uniformly random compass move happens.
     #[arg(long, default_value_t = 0.3, allow_hyphen_values = true)]
     slip: f64,
-    /// Discount factor.
+    /// Discount factor, in [0, 1 - 1e-8].
     #[arg(long, default_value_t = 0.99, allow_hyphen_values = true)]
     discount: f64,
     /// Seed of the true weights.
@@ -368,6 +368,7 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
         }
         e => input(e),
     })?;
+    format::check_discount("--discount", config.gamma).map_err(input)?;
     let dense_values = (config.size * config.size).saturating_mul(config.n_macrocells());
     if !args.sparse_features && dense_values > format::DENSE_FEATURES_MAX {
         return Err(input(format!(

@@ -155,6 +155,12 @@ fn bad_discounts() {
     check_mdp(with("discount", json!(1.0)), &["discount 1.0 is not in [0, 1)"]);
     check_mdp(with("discount", json!(1.5)), &["discount 1.5"]);
     check_mdp(with("discount", json!(-0.1)), &["discount -0.1"]);
+    // Within [0, 1) but so near 1 that round-off takes over: refused, not solved wrong.
+    check_mdp(with("discount", json!(0.999999999999)), &["discount 0.999999999999 is too close to 1", "0.99999999"]);
+    check_mdp(with("discount", json!(0.9999999999999999)), &["discount 0.9999999999999999 is too close to 1"]);
+    let dir = scratch();
+    let edge = write(dir.path(), "edge.json", &with("discount", json!(0.99999999)).to_string());
+    common::run_ok(&["solve", "--mdp", &edge, "--json"]);
 }
 
 #[test]
@@ -192,6 +198,7 @@ fn bad_npz_files() {
     check("bad_nan.npz", &["P[0, 1, 2] = NaN is not a probability"]);
     check("bad_negative.npz", &["P[1, 0, 0] = -0.2 is not a probability"]);
     check("bad_rowsum.npz", &["transition row (state 2, action 0) sums to 0.9"]);
+    check("bad_discount.npz", &["discount 0.999999999999 is too close to 1"]);
     check("bad_shape.npz", &["array P has shape [2, 3, 4]"]);
     check("bad_missing.npz", &["no array \"phi\""]);
     check("bad_extra.npz", &["unknown array `reward_weight`", "`reward_weights`"]);
@@ -222,6 +229,10 @@ fn bad_gridworld_flags_write_nothing_and_keep_what_was_there() {
     check_input_error(&["gridworld", "--size", "0", "--out", out], &["--size 0 is invalid"]);
     check_input_error(&["gridworld", "--size", "8", "--macrocell", "8", "--out", out], &["--macrocell 8 is invalid"]);
     check_input_error(&["gridworld", "--discount", "1", "--out", out], &["--discount 1 is invalid"]);
+    check_input_error(
+        &["gridworld", "--discount", "0.9999999999", "--out", out],
+        &["--discount 0.9999999999 is too close to 1"],
+    );
     check_input_error(&["gridworld", "--slip", "-0.1", "--out", out], &["--slip -0.1 is invalid"]);
     check_input_error(&["gridworld", "--slip", "-1e-2", "--out", out], &["--slip -0.01 is invalid"]);
     check_input_error(&["gridworld", "--size", "abc"], &["invalid value 'abc'"]);
