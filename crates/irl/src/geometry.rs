@@ -22,9 +22,9 @@ const WEIGHT_CUTOFF: f64 = 1e-9;
 ///
 /// `distance` is certified (to [`CERTIFICATE_TOLERANCE`]) by the cone solver's
 /// primal-dual bracket, and `weights` are, in the normal case, those of Wolfe's
-/// active-set method, whose point meets the optimality condition `(mu_j - point) .
-/// (mu_E - point) <= 0` for every `j` to round-off (tested to `1e-12` of `max_j ||mu_j
-/// - mu_E||^2`, also on affinely dependent points). Only if that method stalls on
+/// active-set method, whose point meets the optimality condition
+/// `(mu_j - point) . (mu_E - point) <= 0` for every `j` to round-off (tested to `1e-12`
+/// of `max_j ||mu_j - mu_E||^2`, also on affinely dependent points). Only if that method stalls on
 /// round-off are the weights the cone solver's (polished on its optimal face), which
 /// are good to its `1e-8` and no better: where the points are affinely dependent many
 /// weightings give nearly the same distance, and the point can then be off by more
@@ -504,7 +504,7 @@ fn affine_minimizer(d: &[Vec<f64>], corral: &[usize]) -> Option<Vec<f64>> {
             }
         }
         let rest = norm(&v);
-        if !(rest > 1e-12 * length) {
+        if rest.is_nan() || rest <= 1e-12 * length {
             return None;
         }
         r[c * m + c] = rest;
