@@ -338,6 +338,21 @@ fn parse_json<'a, T: Deserialize<'a>>(path: &Path, bytes: &'a [u8]) -> Result<T>
             "starts with a UTF-8 byte order mark, which a JSON file must not (RFC 8259); save it without one",
         ));
     }
+    if bytes.starts_with(b"\x93NUMPY") {
+        return Err(FormatError::invalid(
+            path,
+            "is a numpy .npy array, not JSON; the numpy form is an .npz archive of named arrays (np.savez, \
+             docs/formats.md)",
+        ));
+    }
+    // What Windows PowerShell's `>` writes: UTF-16 with its byte order mark.
+    if bytes.starts_with(b"\xFF\xFE") || bytes.starts_with(b"\xFE\xFF") {
+        return Err(FormatError::invalid(
+            path,
+            "is UTF-16 text (it starts with a UTF-16 byte order mark); a JSON file must be UTF-8 (RFC 8259): \
+             save it as UTF-8",
+        ));
+    }
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut de)
         .map_err(|e| FormatError::Json { path: path.to_owned(), message: json_message(&e) })?;
@@ -528,11 +543,10 @@ fn check_weights(path: &Path, what: &str, w: Vec<f64>, k: usize) -> Result<Vec<f
 /// `reward_weights` array (so an MDP file can serve as its own weights file), or an
 /// `.npz` MDP file with a `reward_weights` array.
 pub fn read_weights(path: &Path, k: usize) -> Result<Vec<f64>> {
+    /// Other fields are allowed: an MDP file serves as its own weights file.
     #[derive(Deserialize)]
-    #[serde(untagged)]
-    enum WeightsJson {
-        Array(Vec<f64>),
-        Object { reward_weights: Vec<f64> },
+    struct WeightsObject {
+        reward_weights: Vec<f64>,
     }
     let bytes = std::fs::read(path).map_err(|source| FormatError::Io { path: path.to_owned(), source })?;
     if bytes.is_empty() {
@@ -545,16 +559,15 @@ pub fn read_weights(path: &Path, k: usize) -> Result<Vec<f64>> {
         return check_weights(path, "reward_weights", w, k);
     }
     let _: serde_json::Value = parse_json(path, &bytes)?;
-    let w = match serde_json::from_slice::<WeightsJson>(&bytes) {
-        Ok(WeightsJson::Array(w) | WeightsJson::Object { reward_weights: w }) => w,
-        Err(_) => {
-            return Err(FormatError::invalid(
-                path,
-                "expected a json array of numbers or an object with a \"reward_weights\" array",
-            ));
-        }
-    };
-    check_weights(path, "weights", w, k)
+    // Parsed again by its form, so that an error names its entry or field.
+    match bytes.iter().find(|b| !b.is_ascii_whitespace()) {
+        Some(b'[') => check_weights(path, "weights", parse_json::<Vec<f64>>(path, &bytes)?, k),
+        Some(b'{') => check_weights(path, "weights", parse_json::<WeightsObject>(path, &bytes)?.reward_weights, k),
+        _ => Err(FormatError::invalid(
+            path,
+            "expected a json array of numbers or an object with a \"reward_weights\" array",
+        )),
+    }
 }
 
 // ---------------------------------------------------------------------------------
@@ -666,7 +679,12 @@ fn npz_array<R: Read + Seek>(
 ) -> Result<Option<(Vec<usize>, Vec<f64>)>> {
     use npyz::{DType, Order, TypeChar};
     let bad = |e: &dyn std::fmt::Display| FormatError::invalid(path, format!("array {name}: {e}"));
-    let Some(file) = archive.by_name(name).map_err(|e| bad(&e))? else {
+    // The header parser's errors run over several lines of its grammar: the first says it.
+    let bad_header = |e: &dyn std::fmt::Display| {
+        let text = e.to_string();
+        bad(&format!("not a valid .npy header ({})", text.lines().next().unwrap_or("").trim()))
+    };
+    let Some(file) = archive.by_name(name).map_err(|e| bad_header(&e))? else {
         return Ok(None);
     };
     let shape: Vec<usize> = file.shape().iter().map(|&d| d as usize).collect();
@@ -675,16 +693,31 @@ fn npz_array<R: Read + Seek>(
     if n > 1 << 34 {
         return Err(bad(&format!("shape {shape:?} is too large")));
     }
+    // A compressed archive can claim gigabytes in a few: refused from its header,
+    // before any of it is read, if its float64 values alone would not fit.
+    if let Some(memory) = crate::memory::available()
+        && 8.0 * n as f64 > memory
+    {
+        return Err(bad(&format!(
+            "shape {shape:?} needs {:.1} GB as float64, more than the {:.1} GB of memory this process may use",
+            8.0 * n as f64 / 1e9,
+            memory / 1e9
+        )));
+    }
     let DType::Plain(ts) = file.dtype() else {
         return Err(bad(&"expected a plain numeric dtype"));
     };
+    let read = |e: std::io::Error| match e.kind() {
+        std::io::ErrorKind::UnexpectedEof => bad(&format!("holds fewer values than its shape {shape:?} needs")),
+        _ => bad(&e),
+    };
     let values: Vec<f64> = match (ts.type_char(), ts.size_field()) {
-        (TypeChar::Float, 8) => file.into_vec::<f64>().map_err(|e| bad(&e))?,
-        (TypeChar::Float, 4) => file.into_vec::<f32>().map_err(|e| bad(&e))?.into_iter().map(f64::from).collect(),
-        (TypeChar::Int, 8) => file.into_vec::<i64>().map_err(|e| bad(&e))?.into_iter().map(|x| x as f64).collect(),
-        (TypeChar::Int, 4) => file.into_vec::<i32>().map_err(|e| bad(&e))?.into_iter().map(f64::from).collect(),
+        (TypeChar::Float, 8) => file.into_vec::<f64>().map_err(read)?,
+        (TypeChar::Float, 4) => file.into_vec::<f32>().map_err(read)?.into_iter().map(f64::from).collect(),
+        (TypeChar::Int, 8) => file.into_vec::<i64>().map_err(read)?.into_iter().map(|x| x as f64).collect(),
+        (TypeChar::Int, 4) => file.into_vec::<i32>().map_err(read)?.into_iter().map(f64::from).collect(),
         (TypeChar::Bool, 1) => {
-            file.into_vec::<bool>().map_err(|e| bad(&e))?.into_iter().map(|b| f64::from(u8::from(b))).collect()
+            file.into_vec::<bool>().map_err(read)?.into_iter().map(|b| f64::from(u8::from(b))).collect()
         }
         _ => return Err(bad(&format!("dtype {ts} is not supported (use float64)"))),
     };
@@ -831,9 +864,34 @@ pub struct TrajectoryJson {
     /// Actions taken, one per state (optional).
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "optional_integers")]
     pub actions: Option<Vec<usize>>,
-    /// Anything else a producer recorded.
-    #[serde(flatten)]
+    /// Anything else a producer recorded (each name once, as the named fields).
+    #[serde(flatten, deserialize_with = "unique_fields")]
     pub extra: BTreeMap<String, serde_json::Value>,
+}
+
+/// A map that refuses a repeated key, as serde refuses a repeated named field (a
+/// `BTreeMap` would keep the last one silently).
+fn unique_fields<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<BTreeMap<String, serde_json::Value>, D::Error> {
+    struct Unique;
+    impl<'de> serde::de::Visitor<'de> for Unique {
+        type Value = BTreeMap<String, serde_json::Value>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("the trajectory's other fields")
+        }
+        fn visit_map<M: serde::de::MapAccess<'de>>(self, mut map: M) -> std::result::Result<Self::Value, M::Error> {
+            let mut fields = BTreeMap::new();
+            while let Some((key, value)) = map.next_entry::<String, serde_json::Value>()? {
+                if fields.contains_key(&key) {
+                    return Err(serde::de::Error::custom(format!("duplicate field `{key}`")));
+                }
+                fields.insert(key, value);
+            }
+            Ok(fields)
+        }
+    }
+    deserializer.deserialize_map(Unique)
 }
 
 /// Reads and checks demonstrations against an MDP's sizes. A trajectory may carry

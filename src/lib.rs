@@ -6,4 +6,5 @@
 //! `docs/formats.md`.
 
 pub mod format;
+pub mod memory;
 pub mod output;

@@ -314,25 +314,11 @@ fn solve(args: &SolveArgs) -> Result<(), Failure> {
 /// the JSON text it writes), so that only a size that cannot fit is refused.
 const GRIDWORLD_BYTES_PER_STATE: f64 = 600.0;
 
-/// The memory this process may use in bytes, where it can be read: the machine's
-/// `MemTotal` (/proc/meminfo), or the cgroup's limit if lower (a container's
-/// `--memory`: cgroup v2's `memory.max`, v1's `memory.limit_in_bytes`).
-fn machine_memory() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemTotal:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    let limit = ["/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"]
-        .iter()
-        .filter_map(|path| std::fs::read_to_string(path).ok()?.trim().parse::<f64>().ok())
-        .fold(f64::INFINITY, f64::min);
-    Some((kib * 1024.0).min(limit))
-}
-
 /// Refuses work that needs more memory than this machine has in all, saying what needs
 /// it, instead of letting an allocation abort the process. Where the machine's memory
 /// cannot be read, nothing is refused.
 fn check_memory(needed: f64, what: impl FnOnce() -> String) -> Result<(), Failure> {
-    match machine_memory() {
+    match apprentice::memory::available() {
         Some(total) if needed > total => Err(input(format!(
             "{} needs at least {:.1} GB, more than the {:.1} GB of memory this process may use",
             what(),

@@ -58,6 +58,16 @@ fn unreadable_files() {
     check_mdp_text("\u{0}\u{1}\u{2}binary", &["bad.json"]);
     // A byte order mark (some editors add one) is named, not "expected value".
     check_mdp_text(&format!("\u{feff}{}", valid()), &["bad.json", "byte order mark"]);
+    // UTF-16 with its mark, as Windows PowerShell's `>` writes it.
+    let dir = scratch();
+    let utf16: Vec<u8> =
+        [0xFF, 0xFE].into_iter().chain(valid().to_string().encode_utf16().flat_map(|u| u.to_le_bytes())).collect();
+    let path = dir.path().join("utf16.json");
+    std::fs::write(&path, utf16).unwrap();
+    check_input_error(
+        &["solve", "--mdp", path.to_str().unwrap()],
+        &["utf16.json", "is UTF-16 text", "save it as UTF-8"],
+    );
     let truncated = valid().to_string();
     check_mdp_text(&truncated[..truncated.len() / 2], &["truncated"]);
     check_input_error(&["solve", "--mdp", "/nonexistent/mdp.json"], &["/nonexistent/mdp.json", "No such file"]);
@@ -174,12 +184,25 @@ fn bad_features_and_weights() {
     check_mdp(file.clone(), &["no reward_weights", "--weights"]);
     let dir = scratch();
     let mdp = write(dir.path(), "mdp.json", &file.to_string());
-    for (text, needle) in
-        [("[1]", "weights has 1 values, expected 2"), ("", "empty"), ("{\"w\": 1}", "expected a json array")]
-    {
+    // Errors name the entry or the field, as the MDP file's do.
+    for (text, needle) in [
+        ("[1]", "weights has 1 values, expected 2"),
+        ("", "empty"),
+        ("\"w\"", "expected a json array"),
+        ("{\"w\": 1}", "missing field `reward_weights`"),
+        ("[0.5, \"-0.5\"]", "[1]: invalid type: string \"-0.5\""),
+        ("{\"reward_weights\": null}", "reward_weights: invalid type: null"),
+        ("{\"reward_weights\": [1, 2], \"reward_weights\": [1, 2]}", "duplicate field `reward_weights`"),
+    ] {
         let w = write(dir.path(), "w.json", text);
         check_input_error(&["solve", "--mdp", &mdp, "--weights", &w], &["w.json", needle]);
     }
+    let npy = dir.path().join("w.npy");
+    std::fs::write(&npy, b"\x93NUMPY\x01\x00").unwrap();
+    check_input_error(
+        &["solve", "--mdp", &mdp, "--weights", npy.to_str().unwrap()],
+        &["w.npy", "is a numpy .npy array"],
+    );
 }
 
 #[test]
@@ -203,11 +226,30 @@ fn bad_npz_files() {
     check("bad_missing.npz", &["no array \"phi\""]);
     check("bad_extra.npz", &["unknown array `reward_weight`", "`reward_weights`"]);
     check("bad_duplicate.npz", &["two entries are named \"discount.npy\""]);
+    // A header claiming 3.2 GB over no data: refused from the shape where the process
+    // may not have that much (here under `ulimit -v`), else as truncated.
+    check("bad_huge.npz", &["array P: holds fewer values than its shape [1, 20000, 20000] needs"]);
+    let limited = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 2000000 && exec {} solve --mdp {fixtures}/bad_huge.npz",
+            env!("CARGO_BIN_EXE_apprentice")
+        ))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&limited.stderr);
+    assert_eq!(limited.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("array P: shape [1, 20000, 20000] needs 3.2 GB as float64, more than the 2.0 GB"),
+        "{stderr}"
+    );
     // An .npz MDP file serves as a weights file too (its reward_weights), as a JSON one does.
     let small = format!("{fixtures}/small.json");
     let own = common::run_ok(&["solve", "--mdp", &small, "--json"]);
     let from_npz = common::run_ok(&["solve", "--mdp", &small, "--json", "--weights", &format!("{fixtures}/small.npz")]);
     assert_eq!(own, from_npz);
+    let from_json = common::run_ok(&["solve", "--mdp", &small, "--json", "--weights", &small]);
+    assert_eq!(own, from_json);
     check_input_error(
         &["solve", "--mdp", &small, "--weights", &format!("{fixtures}/no_weights.npz")],
         &["no_weights.npz", "no reward_weights array"],

@@ -222,6 +222,14 @@ fn bad_demonstrations_and_flags() {
         &["trajectory 0, step 0: features is not a list of numbers"],
     );
     check(json!({"trajectories": [{"states": [1], "features": 3}]}), &["trajectory 0: features is not a list"]);
+    // A repeated field is refused, the recorded ones as the named ones (json! cannot
+    // write one twice).
+    let twice = r#"{"trajectories": [{"states": [0], "features": "junk", "features": [[1, 0]]}]}"#;
+    let path = write(dir.path(), "twice.json", twice);
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--demos", &path],
+        &["twice.json", "trajectories[0]", "duplicate field `features`"],
+    );
     check(
         json!({"trajectories": [{"states": [-1]}]}),
         &["trajectories[0].states[0]", "expected a non-negative integer"],
