@@ -178,7 +178,9 @@ fn certify(
 }
 
 /// The max-margin step, Eq. 10-12: `max_{t, w} t` s.t. `w . mu_E >= w . mu_j + t` for
-/// every `j`, `||w||_2 <= 1`, as a second-order cone program.
+/// every `j`, `||w||_2 <= 1`, as a second-order cone program, certified by its
+/// primal-dual bracket; then, where `mu_E` is outside the hull, made exact through the
+/// closest point (Wolfe's method): `w = (mu_E - p) / ||mu_E - p||`.
 pub(crate) fn max_margin(mus: &[Vec<f64>], mu_expert: &[f64], iteration: Option<usize>) -> Result<Margin> {
     max_margin_with(mus, mu_expert, iteration, settings())
 }
@@ -244,11 +246,37 @@ pub(crate) fn max_margin_with(
     })?;
     let (lower, upper) = (lower_bound(&d, &w), upper_bound(&d, &lambda));
     certify((lower, upper), solved.status, PROBLEM, iteration)?;
+    // The interior-point w is good to about the square root of the solver's tolerance
+    // (the margin is flat to second order at the optimum: 1e-3 was measured). Where
+    // mu_E is outside the hull the optimum is unique: the unit normal from the hull's
+    // closest point x to mu_E (the SVM reading of Sec. 3), which Wolfe's method gives
+    // to round-off; its t is the margin that w attains, `min_j w . (mu_E - mu_j)`. It
+    // is taken where it attains the cone solver's margin up to round-off (the cone
+    // solver's own w is near-optimal, so ties are the rule): not where mu_E is in the
+    // hull up to round-off, whose normal is noise.
+    let attained = |w: &[f64]| d.iter().map(|dj| -dot(w, dj)).fold(f64::INFINITY, f64::min) / norm(w).max(1.0);
+    if let Some(weights) = min_norm_point(&d) {
+        let x = combination(&d, &weights);
+        let nx = norm(&x);
+        if nx > EXACT_MARGIN_MIN {
+            let exact: Vec<f64> = x.iter().map(|v| -v / nx).collect();
+            let t_exact = attained(&exact);
+            if t_exact >= attained(&w) - EXACT_MARGIN_MIN {
+                return Ok(Margin { w: exact, t: t_exact * scale });
+            }
+        }
+    }
     // w = 0 is feasible with t = 0, so t* >= 0: a negative t is solver round-off.
     // (`+ 0.0` turns a -0 into 0.)
     // Rounding can order a tight bracket the wrong way by an ulp.
     Ok(Margin { w, t: t.clamp(lower.min(upper), lower.max(upper)) * scale + 0.0 })
 }
+
+/// Below this distance from the hull (in units of `c`, the data's scale) the max-margin
+/// step keeps the cone solver's answer: `mu_E` is then in the hull up to round-off,
+/// `t* = 0`, and no `w` is singled out. Also the round-off allowed when the exact `w`'s
+/// margin is compared with the cone solver's.
+const EXACT_MARGIN_MIN: f64 = 1e-12;
 
 /// The point of the convex hull of `mus` closest to `mu_expert` (Sec. 3, after
 /// Eq. 13): `min ||mu_E - mu||_2` s.t. `mu = sum_j lambda_j mu_j`, `lambda >= 0`,
@@ -411,9 +439,12 @@ fn polish(d: &[Vec<f64>], weights: &[f64]) -> Option<Vec<f64>> {
     clean_simplex(&polished)
 }
 
-/// Relative tests of [`min_norm_point`]: optimality (`x . x - min_j d_j . x`, against
-/// `max_j ||d_j||^2`) and positive weights.
-const WOLFE_OPTIMALITY: f64 = 1e-14;
+/// Tests of [`min_norm_point`], relative to `max_j ||d_j||^2`: the optimality gap
+/// `x . x - min_j d_j . x` at which it stops (a few ulps: round-off in `x` alone is of
+/// that order), the gap below which a point where round-off stalls it is still
+/// returned, and positive weights.
+const WOLFE_OPTIMALITY: f64 = 1e-15;
+const WOLFE_STALL: f64 = 1e-12;
 const WOLFE_POSITIVE: f64 = 1e-12;
 
 /// Wolfe's min-norm-point algorithm (P. Wolfe, *Finding the nearest point in a
@@ -423,8 +454,9 @@ const WOLFE_POSITIVE: f64 = 1e-12;
 /// current `x`, each minor cycle moves to the affine hull's nearest point or, if that
 /// leaves the simplex, as far towards it as the simplex allows, dropping the weights
 /// that reach zero. It ends when no point is beyond the plane through `x` normal to
-/// it: the optimality condition `d_j . x >= x . x` for all `j`, to round-off. `None`
-/// if round-off stalls it (the caller keeps its other answer).
+/// it: the optimality condition `d_j . x >= x . x` for all `j`, to round-off. If
+/// round-off stalls it first, the last point is returned if its gap is below
+/// [`WOLFE_STALL`], else `None` (the caller keeps its other answer).
 fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
     let n = d.len();
     let squares: Vec<f64> = d.iter().map(|x| dot(x, x)).collect();
@@ -432,22 +464,29 @@ fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
     let first = (0..n).min_by(|&a, &b| squares[a].total_cmp(&squares[b]))?;
     let (mut corral, mut lambda) = (vec![first], vec![1.0]);
     let mut x = d[first].clone();
+    let weights = |corral: &[usize], lambda: &[f64]| {
+        let mut weights = vec![0.0; n];
+        corral.iter().zip(lambda).for_each(|(&i, &l)| weights[i] = l);
+        weights
+    };
     // Each major cycle lowers ||x|| strictly (Wolfe's theorem), so no corral repeats;
     // the cap only bounds a run that round-off stalls.
     for _ in 0..10 * n + 100 {
         let (j, v) = (0..n).map(|j| (j, dot(&d[j], &x))).min_by(|a, b| a.1.total_cmp(&b.1))?;
-        if dot(&x, &x) - v <= WOLFE_OPTIMALITY * largest {
-            let mut weights = vec![0.0; n];
-            corral.iter().zip(&lambda).for_each(|(&i, &l)| weights[i] = l);
-            return Some(weights);
+        let gap = dot(&x, &x) - v;
+        if gap <= WOLFE_OPTIMALITY * largest {
+            return Some(weights(&corral, &lambda));
         }
+        let stalled = (gap <= WOLFE_STALL * largest).then(|| weights(&corral, &lambda));
         if corral.contains(&j) {
-            return None;
+            return stalled;
         }
         corral.push(j);
         lambda.push(0.0);
         loop {
-            let alpha = affine_minimizer(d, &corral)?;
+            let Some(alpha) = affine_minimizer(d, &corral) else {
+                return stalled;
+            };
             if alpha.iter().all(|&a| a > WOLFE_POSITIVE) {
                 lambda = alpha;
                 break;
@@ -461,7 +500,7 @@ fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
                 .map(|(i, (&l, &a))| (i, if l - a > 0.0 { l / (l - a) } else { 0.0 }))
                 .min_by(|a, b| a.1.total_cmp(&b.1))?;
             if corral[hit] == j && theta == 0.0 {
-                return None;
+                return stalled;
             }
             lambda.iter_mut().zip(&alpha).for_each(|(l, a)| *l = (1.0 - theta) * *l + theta * a);
             lambda[hit] = 0.0;
@@ -470,7 +509,7 @@ fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
             corral = kept.iter().map(|&(i, _)| i).collect();
             lambda = kept.iter().map(|&(_, l)| l).collect();
             if corral.is_empty() {
-                return None;
+                return stalled;
             }
             let sum: f64 = lambda.iter().sum();
             lambda.iter_mut().for_each(|l| *l /= sum);
@@ -833,19 +872,66 @@ mod tests {
 
     #[test]
     fn max_margin_is_the_distance_to_the_hull_and_w_is_the_normal() {
-        // Duality (Sec. 3): t* = distance to the hull, w* = unit normal.
+        // Duality (Sec. 3): t* = distance to the hull, w* = unit normal, to round-off.
         let tri = [vec![0.0, 0.0], vec![1.0, 0.0], vec![0.0, 1.0]];
         let m = max_margin(&tri, &[1.0, 1.0], None).unwrap();
-        assert!((m.t - 0.5f64.sqrt()).abs() < SOCP_TOL);
+        assert!((m.t - 0.5f64.sqrt()).abs() < 1e-15);
         let s = 0.5f64.sqrt();
-        assert!((m.w[0] - s).abs() < 1e-6 && (m.w[1] - s).abs() < 1e-6, "w = {:?}", m.w);
-        // Inside the hull the margin is 0 (w = 0 is optimal).
+        assert!((m.w[0] - s).abs() < 1e-15 && (m.w[1] - s).abs() < 1e-15, "w = {:?}", m.w);
+        // Inside the hull the margin is 0 (w = 0 is optimal): the cone solver's answer.
         let m = max_margin(&tri, &[0.2, 0.3], None).unwrap();
         assert!(m.t.abs() < SOCP_TOL);
         // A single point: t = ||mu_E - mu_0||, w = (mu_E - mu_0) / t.
         let m = max_margin(&[vec![30.0, 0.0, 40.0]], &[0.0; 3], None).unwrap();
-        assert!((m.t - 50.0).abs() < 1e-5);
-        assert!((m.w[0] + 0.6).abs() < 1e-7 && (m.w[2] + 0.8).abs() < 1e-7);
+        assert!((m.t - 50.0).abs() < 1e-13);
+        assert!((m.w[0] + 0.6).abs() < 1e-15 && (m.w[2] + 0.8).abs() < 1e-15);
+    }
+
+    #[test]
+    fn max_margin_has_no_duality_gap_on_random_and_degenerate_sets() {
+        // Weak duality: for any w in the unit ball and any point p of the hull,
+        // min_j w . (mu_E - mu_j) <= t* <= ||mu_E - p||. A w whose margin meets the
+        // distance of some hull point is optimal, whoever found the point.
+        let mut rng = StdRng::seed_from_u64(8);
+        let mut worst: f64 = 0.0;
+        for case in 0..300 {
+            let k = 1 + case % 6;
+            let n = 1 + rng.random_range(0..3 * k + 4);
+            let mut mus: Vec<Vec<f64>> =
+                (0..n).map(|_| (0..k).map(|_| 100.0 * rng.random::<f64>()).collect()).collect();
+            if case % 3 == 0 && n > 2 {
+                // Points on a line through the first, one repeated.
+                let dir: Vec<f64> = (0..k).map(|_| rng.random::<f64>() - 0.5).collect();
+                let base = mus[0].clone();
+                for mu in mus.iter_mut().skip(1) {
+                    let a = rng.random::<f64>() * 50.0;
+                    *mu = (0..k).map(|i| base[i] + a * dir[i]).collect();
+                }
+                mus[n - 1] = mus[1].clone();
+            }
+            let centre = combination(&mus, &vec![1.0 / n as f64; n]);
+            let spread = [300.0, 30.0, 1e-2][case % 3];
+            let e: Vec<f64> = centre.iter().map(|c| c + spread * (rng.random::<f64>() - 0.5)).collect();
+            let m = max_margin(&mus, &e, None).unwrap();
+            let margin = mus
+                .iter()
+                .map(|mu| m.w.iter().zip(&e).zip(mu).map(|((w, a), b)| w * (a - b)).sum::<f64>())
+                .fold(f64::INFINITY, f64::min);
+            let cp = closest_point(&mus, &e).unwrap();
+            if cp.distance > 1e-6 {
+                assert!(norm(&m.w) <= 1.0 + 1e-15, "||w|| = {}", norm(&m.w));
+                assert!((m.t - margin).abs() <= 1e-12 * 100.0, "t {} but w attains {margin}", m.t);
+                // In units of the data's scale c: near the hull w's direction is only
+                // as good as x = p - mu_E, whose round-off is absolute (about 1e-16 c).
+                let c = mus.iter().flat_map(|mu| mu.iter().zip(&e).map(|(a, b)| (a - b).abs())).fold(0.0, f64::max);
+                worst = worst.max((cp.distance - margin) / c);
+            } else {
+                // mu_E in the hull: t* = 0, the cone solver's answer, to its tolerance.
+                assert!(m.t.abs() <= SOCP_TOL * 100.0 && margin.abs() <= SOCP_TOL * 100.0, "{} {margin}", m.t);
+            }
+        }
+        eprintln!("worst duality gap {worst:e} of the data's scale");
+        assert!(worst <= 1e-10, "{worst:e}");
     }
 
     #[test]

@@ -52,7 +52,11 @@
 //! squared norm as objective an absolute gap of 1e-8 would pin the distance only to
 //! 1e-4 near convergence; its weights are then polished on the optimal face, and
 //! replaced by those of Wolfe's min-norm-point algorithm (an exact active-set method),
-//! which meets the problem's optimality condition to round-off.
+//! which meets the problem's optimality condition to round-off. The max-margin step's
+//! `w` is made exact the same way where `mu_E` is outside the hull: the unit normal
+//! from the closest point, whose margin is the step's `t` (the interior-point `w` is
+//! good only to about the square root of the solver's tolerance, the margin being
+//! flat to second order at the optimum).
 //!
 //! *Certificates.* The two problems are dual to each other, and any `w` with
 //! `||w||_2 <= 1` and any simplex weights `lambda` bracket the common optimum:

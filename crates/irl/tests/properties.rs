@@ -647,8 +647,11 @@ fn check_output_mixture(p: &Problem) -> Result<(), TestCaseError> {
         }
         prop_assert!(
             learned.distance <= outcome.final_t() + slack,
-            "{:?}: mixture farther than the method's point",
-            method
+            "{:?}: mixture at {} farther than the method's point at {} (slack {})",
+            method,
+            learned.distance,
+            outcome.final_t(),
+            slack
         );
         if outcome.converged() {
             prop_assert!(
