@@ -898,6 +898,21 @@ fn unique_fields<'de, D: serde::Deserializer<'de>>(
 /// per-step feature vectors under `features` (as `apprentice highway drive` records);
 /// when present, each must have `n_features` entries.
 pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: usize) -> Result<Vec<Trajectory>> {
+    read_demos_with_extras(path, n_states, n_actions, n_features).map(|(trajectories, _)| trajectories)
+}
+
+/// The extra fields of a trajectory of a demonstrations file (its recorded
+/// `features`, say), by name.
+pub type Extras = BTreeMap<String, serde_json::Value>;
+
+/// [`read_demos`], with each trajectory's [`Extras`] as read, in the same order: the
+/// file is read once (a pipe or `/dev/stdin` cannot be read twice).
+pub fn read_demos_with_extras(
+    path: &Path,
+    n_states: usize,
+    n_actions: usize,
+    n_features: usize,
+) -> Result<(Vec<Trajectory>, Vec<Extras>)> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::Io { path: path.to_owned(), source })?;
     if bytes.is_empty() {
         return Err(FormatError::invalid(path, "file is empty"));
@@ -930,12 +945,12 @@ pub fn read_demos(path: &Path, n_states: usize, n_actions: usize, n_features: us
             return Err(FormatError::invalid(path, format!("trajectory {i}, step {step}: features {problem}")));
         }
     }
-    let trajectories: Vec<Trajectory> =
-        demos.trajectories.into_iter().map(|t| Trajectory { states: t.states, actions: t.actions }).collect();
+    let (trajectories, extras): (Vec<Trajectory>, Vec<Extras>) =
+        demos.trajectories.into_iter().map(|t| (Trajectory { states: t.states, actions: t.actions }, t.extra)).unzip();
     for (i, t) in trajectories.iter().enumerate() {
         t.validate(i, n_states, n_actions).map_err(|e| FormatError::invalid(path, e))?;
     }
-    Ok(trajectories)
+    Ok((trajectories, extras))
 }
 
 /// Writes trajectories as a demonstrations file (moved, not copied: `sample` may hold

@@ -498,8 +498,8 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
         check_writable(path).map_err(input)?;
         check_not_input(path, "--render", &args.demo, "--demo").map_err(input)?;
     }
-    let trajectories = format::read_demos(&args.demo, n_states, Lane::ALL.len(), k)?;
-    check_recorded_features(&args.demo, &world)?;
+    let (trajectories, extras) = format::read_demos_with_extras(&args.demo, n_states, Lane::ALL.len(), k)?;
+    check_recorded_features(&args.demo, &trajectories, &extras, &world)?;
     let table = Table1Config { iterations: args.iterations, seed: args.seed, ..Table1Config::paper() };
     let quiet = args.json;
     let mut index = 0;
@@ -570,14 +570,19 @@ fn render_learned(args: &LearnArgs, world: &HighwayMdp, learned: &table1::Learne
     Ok(())
 }
 
-/// A drive's recorded per-step features must be those of its states: a file recorded
-/// by another version of the simulator (another state numbering) is rejected.
-fn check_recorded_features(path: &Path, world: &HighwayMdp) -> Result<(), Failure> {
-    let bytes = std::fs::read(path).map_err(|e| input(format!("{}: {e}", path.display())))?;
-    let demos: DemosJson = serde_json::from_slice(&bytes).map_err(|e| input(format!("{}: {e}", path.display())))?;
-    for (i, t) in demos.trajectories.iter().enumerate() {
-        // format::read_demos, called first, checked one list of k numbers per state.
-        let Some(rows) = t.extra.get("features").and_then(serde_json::Value::as_array) else { continue };
+/// A drive's recorded per-step features (`extras`, as read with the `trajectories` of
+/// the file `path`, which is not read again) must be those of its states: a file
+/// recorded by another version of the simulator (another state numbering) is rejected.
+fn check_recorded_features(
+    path: &Path,
+    trajectories: &[mdp_core::Trajectory],
+    extras: &[format::Extras],
+    world: &HighwayMdp,
+) -> Result<(), Failure> {
+    for (i, (t, extra)) in trajectories.iter().zip(extras).enumerate() {
+        // format::read_demos_with_extras checked the states' range and one list of k
+        // numbers per state.
+        let Some(rows) = extra.get("features").and_then(serde_json::Value::as_array) else { continue };
         for (step, (row, &s)) in rows.iter().zip(&t.states).enumerate() {
             let recorded: Vec<f64> =
                 row.as_array().into_iter().flatten().filter_map(serde_json::Value::as_f64).collect();

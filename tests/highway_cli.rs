@@ -84,3 +84,32 @@ fn an_all_right_drive_learns_a_right_lane_driver() {
     let bytes = std::fs::read(&gif).unwrap();
     assert_eq!(&bytes[..6], b"GIF89a");
 }
+
+/// `learn --demo` reads its file once: a pipe (`<(cat demo.json)`, `/dev/stdin`) gives
+/// the same row as the file itself.
+#[cfg(unix)]
+#[test]
+fn a_demonstration_can_come_through_a_pipe() {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let dir = scratch();
+    drive(dir.path(), &script("right", 40), &[]);
+    let demo = dir.path().join("demo.json");
+    let args = ["highway", "learn", "--json", "--iterations", "1", "--demo"];
+    let from_file = run_ok(&[&args[..], &[demo.to_str().unwrap()]].concat());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_apprentice"))
+        .args(args)
+        .arg("/dev/stdin")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let bytes = std::fs::read(&demo).unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let feeder = std::thread::spawn(move || stdin.write_all(&bytes));
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.success(), "learn from a pipe failed: {}", String::from_utf8_lossy(&output.stderr));
+    feeder.join().unwrap().expect("the whole file went into the pipe");
+    assert_eq!(String::from_utf8(output.stdout).unwrap(), from_file);
+}
