@@ -76,10 +76,11 @@ struct LearnArgs {
 }
 
 impl HighwayArgs {
-    /// Whether this is `highway drive`, which ends on SIGTERM, SIGHUP or SIGINT by
-    /// saving the drive (its own signal handling).
-    pub fn drives(&self) -> bool {
-        matches!(self.command, HighwayCommand::Drive(_))
+    /// Whether this is `highway drive` in the terminal, which ends on SIGTERM, SIGHUP
+    /// or SIGINT by saving the drive (its own signal handling). A drive from
+    /// `--script` has none: it is a command like the others.
+    pub fn plays(&self) -> bool {
+        matches!(&self.command, HighwayCommand::Drive(args) if args.script.is_none())
     }
 }
 

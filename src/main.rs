@@ -197,9 +197,10 @@ fn main() -> ExitCode {
         }
     };
     // A signal that ends a command while it writes a file removes the partial file; the
-    // drive instead saves itself on these signals. Without the watcher (it could not be
-    // started) the command still runs, as before.
-    if !matches!(&cli.command, Command::Highway(args) if args.drives()) {
+    // drive in the terminal instead saves itself on these signals (a scripted drive is
+    // watched as any other command). Without the watcher (it could not be started) the
+    // command still runs, as before.
+    if !matches!(&cli.command, Command::Highway(args) if args.plays()) {
         let _ = apprentice::output::remove_temporaries_on_signals();
     }
     let result = match cli.command {

@@ -132,8 +132,8 @@ fn if_dying_remove(path: &Path) {
 /// in the signal handler): it sets a "dying" flag, takes the list's lock (no write is
 /// listed or unlisted after that), removes the listed paths, does so again a moment
 /// later (for a directory a writer was filling), and re-raises the signal with its
-/// default action. Not for `highway drive`, which ends on these signals by saving the
-/// drive.
+/// default action. Not for `highway drive` in the terminal, which ends on these
+/// signals by saving the drive (a drive from `--script` uses this).
 #[cfg(unix)]
 pub fn remove_temporaries_on_signals() -> io::Result<()> {
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};

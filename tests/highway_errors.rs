@@ -1,4 +1,5 @@
-//! Bad input to `apprentice highway`: one line on stderr, exit code 2, nothing written.
+//! Bad input to `apprentice highway`: one line on stderr, exit code 2, nothing written;
+//! and a scripted drive ended by a signal while it writes leaves no partial file.
 
 mod common;
 
@@ -117,4 +118,96 @@ fn outputs_are_checked_before_the_work_and_never_replace_an_input() {
     check_input_error(&["highway", "learn", "--demo", path, "--iterations", "0"], &["--iterations", "at least 1"]);
     check_input_error(&["highway", "learn", "--demo", path, "--render", &format!("{script}/x.gif")], &["x.gif"]);
     assert_eq!(std::fs::read(&out).unwrap(), demo);
+}
+
+/// `apprentice ARGS...` started with its output discarded, and `TMPDIR` set if given.
+#[cfg(unix)]
+fn spawn_quiet(args: &[&str], tmpdir: Option<&std::path::Path>) -> std::process::Child {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"));
+    command.args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+    if let Some(dir) = tmpdir {
+        command.env("TMPDIR", dir);
+    }
+    command.spawn().unwrap()
+}
+
+/// Sends `signal` to the process `pid`.
+#[cfg(unix)]
+fn kill(signal: rustix::process::Signal, pid: u32) {
+    let pid = rustix::process::Pid::from_raw(pid as i32).expect("a child's pid is positive");
+    rustix::process::kill_process(pid, signal).expect("the signal is sent");
+}
+
+/// SIGTERM while a scripted drive writes into a FIFO that nobody reads (as
+/// `tests/cli_errors.rs` does for `sample`): the finished drive waits in a private
+/// directory of `$TMPDIR` while opening the FIFO blocks, for ever, so the signal always
+/// arrives during the write. The directory is removed and the process ends by the
+/// signal.
+#[cfg(unix)]
+#[test]
+fn a_signal_during_a_scripted_drive_s_write_removes_its_private_directory() {
+    use std::os::unix::process::ExitStatusExt;
+    let dir = scratch();
+    let d = dir.path();
+    let script = write(d, "script.txt", "right right left\n");
+    let tmpdir = d.join("tmp");
+    std::fs::create_dir(&tmpdir).unwrap();
+    let fifo = d.join("demo.fifo");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let mut child =
+        spawn_quiet(&["highway", "drive", "--out", fifo.to_str().unwrap(), "--script", &script], Some(&tmpdir));
+    let entries = || std::fs::read_dir(&tmpdir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>();
+    let written = || entries().iter().any(|d| std::fs::metadata(d.join("demo.fifo")).is_ok_and(|m| m.len() > 0));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !written() {
+        assert!(child.try_wait().unwrap().is_none(), "the drive ended without a reader of its FIFO");
+        assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    kill(rustix::process::Signal::TERM, child.id());
+    let status = child.wait().unwrap();
+    assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
+    assert!(entries().is_empty(), "left behind: {:?}", entries());
+}
+
+/// SIGTERM while a scripted drive writes a regular file: whatever the moment, no partial
+/// temporary file is left beside `--out`, which holds the old file or the whole new
+/// drive. The write is caught in the act where possible (as `tests/cli_errors.rs` does
+/// for `sample`): once the temporary file has content the process is stopped
+/// (SIGSTOP), and if the file is still there, SIGTERM is sent with SIGCONT. (The writer
+/// may still finish first: the file is then whole.)
+#[cfg(unix)]
+#[test]
+fn a_signal_during_a_scripted_drive_s_write_leaves_no_partial_file() {
+    let dir = scratch();
+    let d = dir.path();
+    // The longest drive, 36,000 ticks: a file of a few MB.
+    let script = write(d, "script.txt", &"right left\n".repeat(18_000));
+    let out = d.join("demo.json");
+    let args = ["highway", "drive", "--seconds", "3600", "--script", &script, "--out", out.to_str().unwrap()];
+    for _ in 0..5 {
+        std::fs::write(&out, "precious").unwrap();
+        let mut child = spawn_quiet(&args, None);
+        let tmp = d.join(format!(".demo.tmp-{}.json", child.id()));
+        let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
+        while child.try_wait().unwrap().is_none() {
+            if written() {
+                kill(rustix::process::Signal::STOP, child.id());
+                if written() {
+                    kill(rustix::process::Signal::TERM, child.id());
+                }
+                kill(rustix::process::Signal::CONT, child.id());
+                break;
+            }
+        }
+        child.wait().unwrap();
+        let names: Vec<String> =
+            std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        assert!(names.iter().all(|n| !n.contains(".tmp-")), "a temporary file is left: {names:?}");
+        let text = std::fs::read_to_string(&out).unwrap();
+        if text != "precious" {
+            let demo: serde_json::Value = serde_json::from_str(&text).expect("the new file is whole");
+            assert_eq!(demo["trajectories"][0]["states"].as_array().unwrap().len(), 36_000);
+        }
+    }
 }
