@@ -195,10 +195,12 @@ impl Record {
 }
 
 /// A script of actions: names separated by whitespace; `#` comments to the line's end.
+/// A leading UTF-8 byte order mark (as some editors save text) is skipped.
 fn read_script(path: &Path) -> Result<Vec<Lane>, Failure> {
     let bytes = std::fs::read(path).map_err(|e| input(format!("{}: {e}", path.display())))?;
     let text = String::from_utf8(bytes)
         .map_err(|_| input(format!("{}: not a text file (invalid UTF-8); expected action names", path.display())))?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut actions = Vec::new();
     for (number, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or_default();

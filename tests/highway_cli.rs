@@ -44,6 +44,11 @@ fn a_scripted_drive_is_a_demonstration_with_features() {
     }
     // We start in the middle lane and move one sideways position per tick.
     assert!((features[0][2].as_f64().unwrap() - 1.0).abs() < 1e-12);
+    // A leading UTF-8 byte order mark (as some editors save text) is skipped.
+    let file = drive(dir.path(), "\u{feff}right left\n", &[]);
+    let actions: Vec<u64> =
+        file["trajectories"][0]["actions"].as_array().unwrap().iter().map(|a| a.as_u64().unwrap()).collect();
+    assert_eq!(actions, [3, 1]);
     // --seconds cuts a longer script: 1.5 s is 15 ticks.
     let file = drive(dir.path(), &script("left", 100), &["--seconds", "1.5"]);
     assert_eq!(file["trajectories"][0]["states"].as_array().unwrap().len(), 15);

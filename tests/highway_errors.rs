@@ -25,6 +25,9 @@ fn bad_scripts() {
     check_drive(d, &["--script", garbled.to_str().unwrap()], &["garbled.txt", "not a text file"]);
     let unknown = write(d, "unknown.txt", "right\nright\nleft-lane\n");
     check_drive(d, &["--script", &unknown], &["unknown.txt", "line 3", "\"left-lane\"", "offroad-left"]);
+    // A byte order mark is skipped at the start only.
+    let late_bom = write(d, "late_bom.txt", "\u{feff}right\n\u{feff}left\n");
+    check_drive(d, &["--script", &late_bom], &["late_bom.txt", "line 2", "\"\\u{feff}left\""]);
     let empty = write(d, "empty.txt", "# nothing but a comment\n\n");
     check_drive(d, &["--script", &empty], &["empty.txt", "no action"]);
     check_drive(d, &["--script", d.to_str().unwrap()], &[d.to_str().unwrap()]);
