@@ -322,20 +322,44 @@ pub fn keep_in_temp(name: &str, bytes: &[u8]) -> io::Result<PathBuf> {
     Ok(path)
 }
 
-/// Fails if writing `out` would replace the file `input` (the same file through any
-/// path or symbolic link): the output would destroy the input it was made from. A
-/// hard link to it, whose own name alone is replaced, and a special file or
-/// descriptor, which is appended to, are not refused.
+/// Fails if writing `out` would replace or append to the file `input`: the output would
+/// destroy the input it was made from. The same file through any path, symbolic or hard
+/// link, or descriptor (`--mdp /dev/stdin --out /dev/stdin < mdp.json`, or `--out
+/// /dev/stdout >> mdp.json`) is refused; a new file, another file, and a character
+/// device (a terminal, `/dev/null`: `--mdp /dev/stdin --out /dev/stdout` at a terminal)
+/// are not.
 pub fn check_not_input(out: &Path, out_flag: &str, input: &Path, input_flag: &str) -> Result<(), String> {
-    let Ok(Destination::Over { target, existing: Some(_) }) = resolve(out) else { return Ok(()) };
-    match std::fs::canonicalize(input) {
-        Ok(input_file) if input_file == target => Err(format!(
+    let same = match resolve(out) {
+        Ok(Destination::Over { target, existing: Some(meta) }) => {
+            std::fs::canonicalize(input).is_ok_and(|input_file| input_file == target) || same_file(&meta, input)
+        }
+        Ok(Destination::Into(target)) => std::fs::metadata(target).is_ok_and(|meta| same_file(&meta, input)),
+        _ => false,
+    };
+    if same {
+        return Err(format!(
             "{out_flag} {} is the file given to {input_flag} ({}): writing it would destroy the input",
             out.display(),
             input.display()
-        )),
-        _ => Ok(()),
+        ));
     }
+    Ok(())
+}
+
+/// Whether the file of `out` (its metadata, links followed) is the file at `input`,
+/// links and descriptors followed: the same device and inode. A character device is
+/// never: writing to it destroys nothing read from it.
+#[cfg(unix)]
+fn same_file(out: &std::fs::Metadata, input: &Path) -> bool {
+    use std::os::unix::fs::{FileTypeExt, MetadataExt};
+    !out.file_type().is_char_device()
+        && std::fs::metadata(input).is_ok_and(|input| (input.dev(), input.ino()) == (out.dev(), out.ino()))
+}
+
+/// Without inodes, the paths alone are compared ([`check_not_input`]).
+#[cfg(not(unix))]
+fn same_file(_out: &std::fs::Metadata, _input: &Path) -> bool {
+    false
 }
 
 /// `path` with its symbolic links followed to the file they point to, which does not
@@ -413,12 +437,22 @@ mod tests {
         assert!(check_writable(&dir).is_err());
         assert!(check_not_input(&dir.join("old.json"), "--out", &dir.join("old.json"), "--in").is_err());
         assert!(check_not_input(&dir.join("new.json"), "--out", &dir.join("old.json"), "--in").is_ok());
-        // Through a symbolic link the input would be replaced; through a hard link only
-        // the other name is, and a descriptor is appended to.
+        // The input through a symbolic or a hard link, or through a descriptor, is refused;
+        // a character device is not.
         std::os::unix::fs::symlink("old.json", dir.join("soft.json")).unwrap();
         assert!(check_not_input(&dir.join("soft.json"), "--out", &dir.join("old.json"), "--in").is_err());
         std::fs::hard_link(dir.join("old.json"), dir.join("hard.json")).unwrap();
-        assert!(check_not_input(&dir.join("hard.json"), "--out", &dir.join("old.json"), "--in").is_ok());
+        assert!(check_not_input(&dir.join("hard.json"), "--out", &dir.join("old.json"), "--in").is_err());
+        assert!(check_not_input(&dir.join("old.json"), "--out", &dir.join("hard.json"), "--in").is_err());
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            let open = std::fs::File::open(dir.join("old.json")).unwrap();
+            let through = PathBuf::from(format!("/proc/self/fd/{}", open.as_raw_fd()));
+            assert!(check_not_input(&through, "--out", &dir.join("old.json"), "--in").is_err());
+            assert!(check_not_input(&dir.join("old.json"), "--out", &through, "--in").is_err());
+            assert!(check_not_input(&through, "--out", &dir.join("new.json"), "--in").is_ok());
+        }
         assert!(check_not_input(Path::new("/dev/null"), "--out", Path::new("/dev/null"), "--in").is_ok());
         // A link planted at the temporary name is removed, not followed.
         std::fs::write(dir.join("victim"), "precious").unwrap();
