@@ -226,10 +226,53 @@ fn parts(target: &Path) -> io::Result<(String, String)> {
     Ok((stem, extension))
 }
 
-/// The temporary file beside `target` that is renamed over it.
+/// The temporary file beside `target` that is renamed over it: `.{stem}.tmp-{pid}{ext}`,
+/// in the same directory (for the rename), with the process id (no other process
+/// writes that name). See [`temporary_name`] for a long name.
 fn temporary_beside(target: &Path) -> io::Result<PathBuf> {
     let (stem, extension) = parts(target)?;
-    Ok(directory_of(target).join(format!(".{stem}.tmp-{}{extension}", std::process::id())))
+    let name = target.file_name().unwrap_or_default();
+    Ok(directory_of(target).join(temporary_name(name.len(), &stem, &extension, std::process::id())))
+}
+
+/// The longest temporary name taken as it is, in bytes: a file system that takes the
+/// output's name (and names this long) takes the temporary one.
+const SHORT_NAME: usize = 128;
+
+/// `.{stem}.tmp-{pid}{extension}`, or, where that is longer than both `name_len` (the
+/// bytes of the output's own name) and [`SHORT_NAME`], a name of that length, so that a
+/// legal name (255 bytes on most file systems) gets a legal temporary name: the stem
+/// is cut at a character boundary and followed by `~` and a hash of the whole name, so
+/// that two long names with the same beginning get two temporary names; an extension
+/// too long to keep (no writer chooses a format by one) is cut too.
+fn temporary_name(name_len: usize, stem: &str, extension: &str, pid: u32) -> String {
+    let tail = format!(".tmp-{pid}");
+    let whole = format!(".{stem}{tail}{extension}");
+    let limit = name_len.max(SHORT_NAME);
+    if whole.len() <= limit {
+        return whole;
+    }
+    let mark = {
+        use std::hash::{Hash, Hasher};
+        let mut hasher = std::hash::DefaultHasher::new();
+        (stem, extension).hash(&mut hasher);
+        format!("~{:08x}", hasher.finish() as u32)
+    };
+    // At most 1 + 9 + 15 bytes, well within `SHORT_NAME`.
+    let fixed = 1 + mark.len() + tail.len();
+    let extension = cut(extension, limit - fixed);
+    let stem = cut(stem, limit - fixed - extension.len());
+    format!(".{stem}{mark}{tail}{extension}")
+}
+
+/// The longest beginning of `text` of at most `bytes` bytes that ends at a character
+/// boundary.
+fn cut(text: &str, bytes: usize) -> &str {
+    let mut end = bytes.min(text.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    &text[..end]
 }
 
 fn directory_of(path: &Path) -> PathBuf {
@@ -467,6 +510,48 @@ mod tests {
         for name in ["soft.json", "hard.json", "victim", "x.json"] {
             std::fs::remove_file(dir.join(name)).unwrap();
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn temporary_names_fit_where_the_name_fits() {
+        let pid = 4_194_304;
+        // A short name is taken as it is.
+        assert_eq!(temporary_name(8, "out", ".json", pid), ".out.tmp-4194304.json");
+        // A long one is cut to its own length, keeps its extension, and two names with
+        // the same beginning stay apart.
+        for len in [SHORT_NAME + 1, 200, 255] {
+            let stem = "a".repeat(len - 6);
+            let (x, y) = (format!("{stem}x"), format!("{stem}y"));
+            let (tx, ty) = (temporary_name(len, &x, ".json", pid), temporary_name(len, &y, ".json", pid));
+            assert_eq!(tx.len(), len, "{tx}");
+            assert!(tx.starts_with(".aaa") && tx.ends_with(".tmp-4194304.json"), "{tx}");
+            assert_ne!(tx, ty);
+        }
+        // Cut at a character boundary (3-byte characters), whatever the length.
+        for len in 240..=255 {
+            let stem = "\u{20ac}".repeat((len - 5) / 3);
+            let tmp = temporary_name(len, &stem, ".json", 7);
+            assert!(tmp.len() <= len && tmp.len() + 2 >= len, "{len}: {}", tmp.len());
+        }
+        // An extension that is most of the name is cut too.
+        let extension = format!(".{}", "e".repeat(250));
+        let tmp = temporary_name(255, "a", &extension, pid);
+        assert_eq!(tmp.len(), 255);
+        assert!(tmp.starts_with(".~") && tmp.contains(".tmp-4194304.eee"), "{tmp}");
+    }
+
+    /// A 255-byte name, the longest most file systems take, is written: its temporary
+    /// name is no longer.
+    #[cfg(unix)]
+    #[test]
+    fn the_longest_names_are_written() {
+        let dir = fresh_dir("long");
+        let path = dir.join(format!("{}.json", "a".repeat(250)));
+        check_writable(&path).unwrap();
+        write_atomically(&path, b"long").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"long");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -1,5 +1,6 @@
 //! Output files (`--out`): never the input, whatever path, link or descriptor names
-//! it. Descriptors and links as Unix has them.
+//! it, and written under the longest name the file system takes. Descriptors, links and
+//! name lengths as Unix has them.
 #![cfg(unix)]
 
 mod common;
@@ -180,4 +181,32 @@ fn a_terminal_is_both_input_and_output() {
     assert!(status.success(), "exit {status}: {screen}");
     assert!(screen.contains("{\"trajectories\":[{\"states\":["), "{screen}");
     assert!(screen.contains("wrote 1 trajectories of 2 steps to /dev/stdout"), "{screen}");
+}
+
+/// A 255-byte file name (most file systems' longest) is written, new or over an old
+/// file, with nothing left beside it (its temporary file used to have a longer name,
+/// refused). One byte more gets a clear error, and nothing is created.
+#[test]
+fn the_longest_file_names_are_written() {
+    let dir = scratch();
+    let mdp = write(dir.path(), "mdp.json", &common::valid_mdp().to_string());
+    // ASCII, and 2-byte characters (the name cut at a character boundary).
+    for stem in ["a".repeat(250), "\u{e9}".repeat(125)] {
+        let name = format!("{stem}.json");
+        assert_eq!(name.len(), 255);
+        let out = dir.path().join(&name);
+        let out = out.to_str().unwrap();
+        for _new_then_old in 0..2 {
+            run_ok(&sample(&mdp, out));
+            assert_demos(&std::fs::read(out).unwrap());
+        }
+        let names = std::fs::read_dir(dir.path()).unwrap().count();
+        assert_eq!(names, 2, "no temporary file is left");
+        std::fs::remove_file(out).unwrap();
+    }
+    let too_long = dir.path().join(format!("{}.json", "a".repeat(251)));
+    let too_long = too_long.to_str().unwrap();
+    check_input_error(&sample(&mdp, too_long), &[too_long, "too long"]);
+    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(names, ["mdp.json"]);
 }
