@@ -64,7 +64,8 @@ struct LearnArgs {
     /// Print exactly one JSON object {"expert", "learned", "weights"} on stdout.
     #[arg(long)]
     json: bool,
-    /// Write an animated GIF of the learned driver (30 s) to this file.
+    /// Write an animated GIF of the learned driver (30 s) to this file (a name ending
+    /// in .gif, or without an extension such as /dev/stdout).
     #[arg(long)]
     render: Option<PathBuf>,
     /// Planner calls of the learning loop (the paper's 30).
@@ -500,6 +501,14 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     if let Some(path) = &args.render {
         check_writable(path).map_err(input)?;
         check_not_input(path, "--render", &args.demo, "--demo").map_err(input)?;
+        // A GIF under another name (`--render drive.png`) would mislead whoever opens it.
+        if let Some(ext) = path.extension().filter(|e| !e.eq_ignore_ascii_case("gif")) {
+            return Err(input(format!(
+                "--render {}: the animation is written as a GIF, so its name must end in .gif, not .{}",
+                path.display(),
+                ext.to_string_lossy()
+            )));
+        }
     }
     let (trajectories, extras) = format::read_demos_with_extras(&args.demo, n_states, Lane::ALL.len(), k)?;
     check_recorded_features(&args.demo, &trajectories, &extras, &world)?;

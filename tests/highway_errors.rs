@@ -120,6 +120,12 @@ fn outputs_are_checked_before_the_work_and_never_replace_an_input() {
     );
     check_input_error(&["highway", "learn", "--demo", path, "--iterations", "0"], &["--iterations", "at least 1"]);
     check_input_error(&["highway", "learn", "--demo", path, "--render", &format!("{script}/x.gif")], &["x.gif"]);
+    let png = d.join("drive.png");
+    check_input_error(
+        &["highway", "learn", "--demo", path, "--render", png.to_str().unwrap()],
+        &["--render", "drive.png", "must end in .gif, not .png"],
+    );
+    assert!(!png.exists());
     assert_eq!(std::fs::read(&out).unwrap(), demo);
 }
 
