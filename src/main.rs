@@ -129,7 +129,7 @@ struct SolveArgs {
     /// reward_weights to use (default: the MDP file's reward_weights).
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Print exactly one JSON object {"values", "policy", "objective"} on stdout.
+    /// Print exactly one JSON object {"objective", "policy", "values"} on stdout.
     #[arg(long)]
     json: bool,
 }
