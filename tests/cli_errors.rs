@@ -4,6 +4,8 @@
 mod common;
 
 use common::{check_input_error, random_mdp, scratch, write};
+#[cfg(unix)]
+use common::{kill, spawn_quiet};
 use serde_json::{Value, json};
 
 /// A valid 3-state, 2-action file to break one field at a time.
@@ -341,24 +343,6 @@ fn sample_never_replaces_its_input() {
         &["--out", "is the file given to --mdp"],
     );
     assert_eq!(std::fs::read(&mdp).unwrap(), before);
-}
-
-/// `apprentice ARGS...` started with its output discarded, and `TMPDIR` set if given.
-#[cfg(unix)]
-fn spawn_quiet(args: &[&str], tmpdir: Option<&std::path::Path>) -> std::process::Child {
-    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"));
-    command.args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
-    if let Some(dir) = tmpdir {
-        command.env("TMPDIR", dir);
-    }
-    command.spawn().unwrap()
-}
-
-/// Sends `signal` to the process `pid`.
-#[cfg(unix)]
-fn kill(signal: rustix::process::Signal, pid: u32) {
-    let pid = rustix::process::Pid::from_raw(pid as i32).expect("a child's pid is positive");
-    rustix::process::kill_process(pid, signal).expect("the signal is sent");
 }
 
 /// A scratch directory holding `grid.json`, a gridworld of `size` and `macrocell`.

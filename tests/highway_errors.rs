@@ -4,6 +4,8 @@
 mod common;
 
 use common::{check_input_error, run_ok, scratch, write};
+#[cfg(unix)]
+use common::{kill, spawn_quiet};
 
 #[track_caller]
 fn check_drive(dir: &std::path::Path, extra: &[&str], needles: &[&str]) {
@@ -127,24 +129,6 @@ fn outputs_are_checked_before_the_work_and_never_replace_an_input() {
     );
     assert!(!png.exists());
     assert_eq!(std::fs::read(&out).unwrap(), demo);
-}
-
-/// `apprentice ARGS...` started with its output discarded, and `TMPDIR` set if given.
-#[cfg(unix)]
-fn spawn_quiet(args: &[&str], tmpdir: Option<&std::path::Path>) -> std::process::Child {
-    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"));
-    command.args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
-    if let Some(dir) = tmpdir {
-        command.env("TMPDIR", dir);
-    }
-    command.spawn().unwrap()
-}
-
-/// Sends `signal` to the process `pid`.
-#[cfg(unix)]
-fn kill(signal: rustix::process::Signal, pid: u32) {
-    let pid = rustix::process::Pid::from_raw(pid as i32).expect("a child's pid is positive");
-    rustix::process::kill_process(pid, signal).expect("the signal is sent");
 }
 
 /// SIGTERM while a scripted drive writes into a FIFO that nobody reads (as

@@ -253,3 +253,21 @@ pub fn indices(v: &Value) -> Vec<usize> {
 pub fn distance(x: &[f64], y: &[f64]) -> f64 {
     x.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()
 }
+
+/// `apprentice ARGS...` started with its output discarded, and `TMPDIR` set if given.
+#[cfg(unix)]
+pub fn spawn_quiet(args: &[&str], tmpdir: Option<&std::path::Path>) -> std::process::Child {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_apprentice"));
+    command.args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+    if let Some(dir) = tmpdir {
+        command.env("TMPDIR", dir);
+    }
+    command.spawn().unwrap()
+}
+
+/// Sends `signal` to the process `pid`.
+#[cfg(unix)]
+pub fn kill(signal: rustix::process::Signal, pid: u32) {
+    let pid = rustix::process::Pid::from_raw(pid as i32).expect("a child's pid is positive");
+    rustix::process::kill_process(pid, signal).expect("the signal is sent");
+}

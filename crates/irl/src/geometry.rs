@@ -837,31 +837,36 @@ mod tests {
         assert_eq!(cp.weights.iter().filter(|&&w| w > 0.0).count(), 5, "{:?}", cp.weights);
     }
 
+    /// Case `case` of a random set: 1 to 6 features, up to `3 k + 4` points in
+    /// `[0, 100]^k`; every third set on a random line or plane through its first point,
+    /// with a point repeated (which makes the conic support ambiguous); `mu_E` at the
+    /// points' centre moved by up to `spreads[case % 3] / 2` in each entry.
+    fn random_set(rng: &mut StdRng, case: usize, spreads: [f64; 3]) -> (Vec<Vec<f64>>, Vec<f64>) {
+        let k = 1 + case % 6;
+        let n = 1 + rng.random_range(0..3 * k + 4);
+        let mut mus: Vec<Vec<f64>> = (0..n).map(|_| (0..k).map(|_| 100.0 * rng.random::<f64>()).collect()).collect();
+        if case.is_multiple_of(3) && n > 2 {
+            let dirs: Vec<Vec<f64>> = (0..2).map(|_| (0..k).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
+            let base = mus[0].clone();
+            for mu in mus.iter_mut().skip(1) {
+                let (a, b) =
+                    (rng.random::<f64>() * 50.0, if case.is_multiple_of(2) { 0.0 } else { rng.random::<f64>() * 50.0 });
+                *mu = (0..k).map(|i| base[i] + a * dirs[0][i] + b * dirs[1][i]).collect();
+            }
+            mus[n - 1] = mus[1].clone();
+        }
+        let centre = combination(&mus, &vec![1.0 / n as f64; n]);
+        let spread = spreads[case % 3];
+        let e = centre.iter().map(|c| c + spread * (rng.random::<f64>() - 0.5)).collect();
+        (mus, e)
+    }
+
     #[test]
     fn the_closest_point_meets_its_optimality_condition_on_random_and_degenerate_sets() {
         let mut rng = StdRng::seed_from_u64(5);
         let mut worst: f64 = 0.0;
         for case in 0..300 {
-            let k = 1 + case % 6;
-            let n = 1 + rng.random_range(0..3 * k + 4);
-            let mut mus: Vec<Vec<f64>> =
-                (0..n).map(|_| (0..k).map(|_| 100.0 * rng.random::<f64>()).collect()).collect();
-            // Every third set: points on a random line or plane through the first, or
-            // repeated, which makes the conic support ambiguous.
-            if case % 3 == 0 && n > 2 {
-                let dirs: Vec<Vec<f64>> = (0..2).map(|_| (0..k).map(|_| rng.random::<f64>() - 0.5).collect()).collect();
-                let base = mus[0].clone();
-                for mu in mus.iter_mut().skip(1) {
-                    let (a, b) =
-                        (rng.random::<f64>() * 50.0, if case % 2 == 0 { 0.0 } else { rng.random::<f64>() * 50.0 });
-                    *mu = (0..k).map(|i| base[i] + a * dirs[0][i] + b * dirs[1][i]).collect();
-                }
-                mus[n - 1] = mus[1].clone();
-            }
-            // mu_E outside, near, or inside the hull.
-            let centre = combination(&mus, &vec![1.0 / n as f64; n]);
-            let spread = [30.0, 1e-3, 0.0][case % 3];
-            let e: Vec<f64> = centre.iter().map(|c| c + spread * (rng.random::<f64>() - 0.5)).collect();
+            let (mus, e) = random_set(&mut rng, case, [30.0, 1e-3, 0.0]);
             let cp = closest_point(&mus, &e).unwrap();
             assert!(cp.weights.iter().all(|&w| w >= 0.0) && (cp.weights.iter().sum::<f64>() - 1.0).abs() < 1e-14);
             worst = worst.max(violation(&mus, &e, &cp.weights));
@@ -895,23 +900,7 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(8);
         let mut worst: f64 = 0.0;
         for case in 0..300 {
-            let k = 1 + case % 6;
-            let n = 1 + rng.random_range(0..3 * k + 4);
-            let mut mus: Vec<Vec<f64>> =
-                (0..n).map(|_| (0..k).map(|_| 100.0 * rng.random::<f64>()).collect()).collect();
-            if case % 3 == 0 && n > 2 {
-                // Points on a line through the first, one repeated.
-                let dir: Vec<f64> = (0..k).map(|_| rng.random::<f64>() - 0.5).collect();
-                let base = mus[0].clone();
-                for mu in mus.iter_mut().skip(1) {
-                    let a = rng.random::<f64>() * 50.0;
-                    *mu = (0..k).map(|i| base[i] + a * dir[i]).collect();
-                }
-                mus[n - 1] = mus[1].clone();
-            }
-            let centre = combination(&mus, &vec![1.0 / n as f64; n]);
-            let spread = [300.0, 30.0, 1e-2][case % 3];
-            let e: Vec<f64> = centre.iter().map(|c| c + spread * (rng.random::<f64>() - 0.5)).collect();
+            let (mus, e) = random_set(&mut rng, case, [300.0, 30.0, 1e-2]);
             let m = max_margin(&mus, &e, None).unwrap();
             let margin = mus
                 .iter()
