@@ -24,8 +24,10 @@ const WEIGHT_CUTOFF: f64 = 1e-9;
 /// primal-dual bracket, and `weights` are, in the normal case, those of Wolfe's
 /// active-set method, whose point meets the optimality condition
 /// `(mu_j - point) . (mu_E - point) <= 0` for every `j` to round-off (tested to `1e-12`
-/// of `max_j ||mu_j - mu_E||^2`, also on affinely dependent points). Only if that method stalls on
-/// round-off are the weights the cone solver's (polished on its optimal face), which
+/// of `max_j ||mu_j - mu_E||^2` in coordinates centred at `mu_E`, also on affinely
+/// dependent points; `point` itself carries the round-off of the input's coordinates).
+/// Only if that method stalls on round-off, or where the cone solver's point is closer
+/// by more than round-off, are the weights the cone solver's (polished on its optimal face), which
 /// are good to its `1e-8` and no better: where the points are affinely dependent many
 /// weightings give nearly the same distance, and the point can then be off by more
 /// than the distance is (7.7e-5 and 3.0e-9 on three collinear points).
@@ -256,13 +258,15 @@ pub(crate) fn max_margin_with(
     // hull up to round-off, whose normal is noise.
     let attained = |w: &[f64]| d.iter().map(|dj| -dot(w, dj)).fold(f64::INFINITY, f64::min) / norm(w).max(1.0);
     if let Some(weights) = min_norm_point(&d) {
-        let x = combination(&d, &weights);
+        let support: Vec<usize> = (0..n).filter(|&j| weights[j] > 0.0).collect();
+        let x = affine_nearest(&d, &support).unwrap_or_else(|| combination(&d, &weights));
         let nx = norm(&x);
         if nx > EXACT_MARGIN_MIN {
             let exact: Vec<f64> = x.iter().map(|v| -v / nx).collect();
             let t_exact = attained(&exact);
-            if t_exact >= attained(&w) - EXACT_MARGIN_MIN {
-                return Ok(Margin { w: exact, t: t_exact * scale });
+            // `lower` (at least 0) is the certified bound the cone solver's w attains.
+            if t_exact >= attained(&w).max(lower) - EXACT_MARGIN_MIN {
+                return Ok(Margin { w: exact, t: t_exact.max(0.0) * scale + 0.0 });
             }
         }
     }
@@ -384,9 +388,13 @@ pub(crate) fn closest_point_with(
     // carry spurious points, and then the face's projection leaves the simplex.
     // Wolfe's active-set method finds the exact face from scratch, and its answer meets
     // the optimality condition to round-off, so it is taken whenever it ends. (Its
-    // distance cannot be compared with the others': the distance is flat to second
-    // order at the optimum, so weights off by 1e-12 give the same distance to the bit.)
-    if let Some(exact) = min_norm_point(&d) {
+    // distance cannot tell it from the others' near the optimum: the distance is flat to
+    // second order there, so weights off by 1e-12 give the same distance to the bit.)
+    // Only a cone answer closer by more than round-off (of the centred data, whose
+    // entries are at most 1) is kept: where round-off stalls Wolfe's method early.
+    if let Some(exact) = min_norm_point(&d)
+        && norm(&combination(&d, &exact)) <= norm(&combination(&d, &weights)) + 1e-14
+    {
         weights = exact;
     }
     // Certificate: the duals of the rows `D lambda - y = 0` are the max-margin `w`
@@ -439,10 +447,11 @@ fn polish(d: &[Vec<f64>], weights: &[f64]) -> Option<Vec<f64>> {
     clean_simplex(&polished)
 }
 
-/// Tests of [`min_norm_point`], relative to `max_j ||d_j||^2`: the optimality gap
-/// `x . x - min_j d_j . x` at which it stops (a few ulps: round-off in `x` alone is of
-/// that order), the gap below which a point where round-off stalls it is still
-/// returned, and positive weights.
+/// Tests of [`min_norm_point`]: the optimality gap `x . x - min_j d_j . x` at which it
+/// stops, relative to `||x|| max_j ||d_j||` (the size of the round-off in `d_j . x`:
+/// a gap relative to `max_j ||d_j||^2` would let the distance be off by its square
+/// root), the gap, relative to `max_j ||d_j||^2`, below which a point where round-off
+/// stalls it is still returned, and positive weights.
 const WOLFE_OPTIMALITY: f64 = 1e-15;
 const WOLFE_STALL: f64 = 1e-12;
 const WOLFE_POSITIVE: f64 = 1e-12;
@@ -461,6 +470,7 @@ fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
     let n = d.len();
     let squares: Vec<f64> = d.iter().map(|x| dot(x, x)).collect();
     let largest = squares.iter().copied().fold(0.0, f64::max);
+    let longest = largest.sqrt();
     let first = (0..n).min_by(|&a, &b| squares[a].total_cmp(&squares[b]))?;
     let (mut corral, mut lambda) = (vec![first], vec![1.0]);
     let mut x = d[first].clone();
@@ -474,7 +484,7 @@ fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
     for _ in 0..10 * n + 100 {
         let (j, v) = (0..n).map(|j| (j, dot(&d[j], &x))).min_by(|a, b| a.1.total_cmp(&b.1))?;
         let gap = dot(&x, &x) - v;
-        if gap <= WOLFE_OPTIMALITY * largest {
+        if gap <= WOLFE_OPTIMALITY * longest * norm(&x) {
             return Some(weights(&corral, &lambda));
         }
         let stalled = (gap <= WOLFE_STALL * largest).then(|| weights(&corral, &lambda));
@@ -530,6 +540,41 @@ fn min_norm_point(d: &[Vec<f64>]) -> Option<Vec<f64>> {
 fn affine_minimizer(d: &[Vec<f64>], corral: &[usize]) -> Option<Vec<f64>> {
     let base = &d[corral[0]];
     let m = corral.len() - 1;
+    let (q, r) = differences_qr(d, corral)?;
+    // R beta = -Q' d_r, by back substitution.
+    let mut beta: Vec<f64> = q.iter().map(|qi| -dot(qi, base)).collect();
+    for i in (0..m).rev() {
+        let known: f64 = (i + 1..m).map(|c| r[i * m + c] * beta[c]).sum();
+        beta[i] = (beta[i] - known) / r[i * m + i];
+    }
+    let mut weights = Vec::with_capacity(m + 1);
+    weights.push(1.0 - beta.iter().sum::<f64>());
+    weights.extend(beta);
+    Some(weights)
+}
+
+/// The point of the affine hull of `d[corral]` nearest the origin, as the component of
+/// `d_r` orthogonal to the differences `d_j - d_r` (projected out twice): unlike
+/// `sum_j lambda_j d_j`, whose round-off is absolute (of the size of the points), its
+/// direction stays accurate when it is far smaller than the points.
+fn affine_nearest(d: &[Vec<f64>], corral: &[usize]) -> Option<Vec<f64>> {
+    let (q, _) = differences_qr(d, corral)?;
+    let mut x = d[corral[0]].clone();
+    for _ in 0..2 {
+        for qi in &q {
+            let h = dot(qi, &x);
+            x.iter_mut().zip(qi).for_each(|(xk, qk)| *xk -= h * qk);
+        }
+    }
+    Some(x)
+}
+
+/// `Q` (columns as vectors) and `R` (`m x m`, row-major) of `E = [d_j - d_r]`, `r` the
+/// first of the corral, by classical Gram-Schmidt orthogonalised twice; `None` if the
+/// points are affinely dependent to `1e-12`.
+fn differences_qr(d: &[Vec<f64>], corral: &[usize]) -> Option<(Vec<Vec<f64>>, Vec<f64>)> {
+    let base = &d[corral[0]];
+    let m = corral.len() - 1;
     let mut q: Vec<Vec<f64>> = Vec::with_capacity(m);
     let mut r = vec![0.0; m * m];
     for (c, &j) in corral[1..].iter().enumerate() {
@@ -550,16 +595,7 @@ fn affine_minimizer(d: &[Vec<f64>], corral: &[usize]) -> Option<Vec<f64>> {
         v.iter_mut().for_each(|vk| *vk /= rest);
         q.push(v);
     }
-    // R beta = -Q' d_r, by back substitution.
-    let mut beta: Vec<f64> = q.iter().map(|qi| -dot(qi, base)).collect();
-    for i in (0..m).rev() {
-        let known: f64 = (i + 1..m).map(|c| r[i * m + c] * beta[c]).sum();
-        beta[i] = (beta[i] - known) / r[i * m + i];
-    }
-    let mut weights = Vec::with_capacity(m + 1);
-    weights.push(1.0 - beta.iter().sum::<f64>());
-    weights.extend(beta);
-    Some(weights)
+    Some((q, r))
 }
 
 /// Solves the `m x m` system stored row-major with its right-hand side as column
@@ -837,6 +873,57 @@ mod tests {
         assert_eq!(cp.weights.iter().filter(|&&w| w > 0.0).count(), 5, "{:?}", cp.weights);
     }
 
+    #[test]
+    fn a_nearly_flat_simplex_around_mu_e_gets_distance_zero() {
+        // Four points in R^6 on a slab 1e-5 thick with mu_E their centroid (an outside
+        // review's case): Wolfe's method stopped by a gap test relative to max ||d_j||^2
+        // returned a point 6.2e-7 away, where weights of 1/4 give 5.9e-15.
+        let mus = vec![
+            vec![
+                57.85171135028164,
+                -3.225492407101976,
+                -12.384022373668463,
+                38.25992750389975,
+                -19.264697295598037,
+                34.732895678410344,
+            ],
+            vec![
+                54.507182985402316,
+                -1.8805182938477905,
+                -45.11392092535354,
+                -6.685930233883685,
+                22.28628354809148,
+                86.59453478261942,
+            ],
+            vec![
+                50.7124332212116,
+                1.357722429123595,
+                -45.181377239631075,
+                -10.337190306721174,
+                27.030654421703918,
+                89.1850370483174,
+            ],
+            vec![
+                41.573960842026445,
+                9.186809150109733,
+                -44.67737614519771,
+                -18.278903724498722,
+                37.69369497988263,
+                94.41209384559146,
+            ],
+        ];
+        let e = [
+            51.1613220997305,
+            1.3596302195708874,
+            -36.8391741709627,
+            0.7394758096990397,
+            16.936483913519993,
+            76.23114033873466,
+        ];
+        let cp = closest_point(&mus, &e).unwrap();
+        assert!(cp.distance <= 1e-13, "distance {:e}, weights {:?}", cp.distance, cp.weights);
+    }
+
     /// Case `case` of a random set: 1 to 6 features, up to `3 k + 4` points in
     /// `[0, 100]^k`; every third set on a random line or plane through its first point,
     /// with a point repeated (which makes the conic support ambiguous); `mu_E` at the
@@ -920,7 +1007,7 @@ mod tests {
             }
         }
         eprintln!("worst duality gap {worst:e} of the data's scale");
-        assert!(worst <= 1e-10, "{worst:e}");
+        assert!(worst <= 1e-13, "{worst:e}");
     }
 
     #[test]
