@@ -644,6 +644,10 @@ fn read_npz<R: Read + Seek>(path: &Path, reader: R) -> Result<MdpFile> {
             path,
             format!("P[{action}, {state}, {next_state}] = {probability} is not a probability in [0, 1]"),
         ),
+        // Zero probabilities are not passed on, so an all-zero row arrives as missing.
+        MdpError::MissingRow { state, action } => {
+            FormatError::invalid(path, format!("row P[{action}, {state}, :] sums to 0, expected 1"))
+        }
         e => FormatError::invalid(path, e),
     })?;
     if phi_rows != n_states {
@@ -679,12 +683,13 @@ fn npz_array<R: Read + Seek>(
 ) -> Result<Option<(Vec<usize>, Vec<f64>)>> {
     use npyz::{DType, Order, TypeChar};
     let bad = |e: &dyn std::fmt::Display| FormatError::invalid(path, format!("array {name}: {e}"));
-    // The header parser's errors run over several lines of its grammar: the first says it.
-    let bad_header = |e: &dyn std::fmt::Display| {
+    // The header parser's errors run over several lines of its grammar, and the zip
+    // reader's (compression, corrupt data) come the same way: the first line says it.
+    let first_line = |e: &dyn std::fmt::Display| {
         let text = e.to_string();
-        bad(&format!("not a valid .npy header ({})", text.lines().next().unwrap_or("").trim()))
+        bad(&text.lines().next().unwrap_or("").trim())
     };
-    let Some(file) = archive.by_name(name).map_err(|e| bad_header(&e))? else {
+    let Some(file) = archive.by_name(name).map_err(|e| first_line(&e))? else {
         return Ok(None);
     };
     let shape: Vec<usize> = file.shape().iter().map(|&d| d as usize).collect();

@@ -224,6 +224,7 @@ fn bad_npz_files() {
     check("bad_negative.npz", &["P[1, 0, 0] = -0.2 is not a probability"]);
     check("bad_rowsum.npz", &["transition row (state 2, action 0) sums to 0.9"]);
     check("bad_discount.npz", &["discount 0.999999999999 is too close to 1"]);
+    check("bad_zero_row.npz", &["row P[1, 3, :] sums to 0, expected 1"]);
     check("bad_shape.npz", &["array P has shape [2, 3, 4]"]);
     check("bad_missing.npz", &["no array \"phi\""]);
     check("bad_extra.npz", &["unknown array `reward_weight`", "`reward_weights`"]);
