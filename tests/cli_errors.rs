@@ -4,8 +4,6 @@
 mod common;
 
 use common::{check_input_error, random_mdp, scratch, write};
-#[cfg(unix)]
-use common::{kill, spawn_quiet};
 use serde_json::{Value, json};
 
 /// A valid 3-state, 2-action file to break one field at a time.
@@ -362,28 +360,11 @@ fn scratch_gridworld(size: &str, macrocell: &str) -> (tempfile::TempDir, std::pa
 #[cfg(unix)]
 #[test]
 fn a_signal_during_a_write_removes_its_private_directory() {
-    use std::os::unix::process::ExitStatusExt;
     let (dir, grid) = scratch_gridworld("8", "4");
-    let tmpdir = dir.path().join("tmp");
-    std::fs::create_dir(&tmpdir).unwrap();
-    let fifo = dir.path().join("demos.fifo");
-    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
-    let mut child = spawn_quiet(
-        &["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "10", "--out", fifo.to_str().unwrap()],
-        Some(&tmpdir),
+    common::check_signal_during_fifo_write(
+        dir.path(),
+        &["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "10"],
     );
-    let entries = || std::fs::read_dir(&tmpdir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>();
-    let written = || entries().iter().any(|d| std::fs::metadata(d.join("demos.fifo")).is_ok_and(|m| m.len() > 0));
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !written() {
-        assert!(child.try_wait().unwrap().is_none(), "sample ended without a reader of its FIFO");
-        assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    kill(rustix::process::Signal::TERM, child.id());
-    let status = child.wait().unwrap();
-    assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
-    assert!(entries().is_empty(), "left behind: {:?}", entries());
 }
 
 /// SIGTERM while `sample` writes a regular file: whatever the moment, no partial
@@ -395,36 +376,10 @@ fn a_signal_during_a_write_removes_its_private_directory() {
 #[test]
 fn a_signal_during_a_write_leaves_no_partial_file() {
     let (dir, grid) = scratch_gridworld("32", "8");
-    let out = dir.path().join("demos.json");
-    let (grid, out_path) = (grid.to_str().unwrap(), out.to_str().unwrap());
-    for _ in 0..5 {
-        std::fs::write(&out, "precious").unwrap();
-        let mut child = spawn_quiet(
-            &["sample", "--mdp", grid, "--trajectories", "5000", "--horizon", "1000", "--out", out_path],
-            None,
-        );
-        let tmp = dir.path().join(format!(".demos.tmp-{}.json", child.id()));
-        let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
-        while child.try_wait().unwrap().is_none() {
-            if written() {
-                kill(rustix::process::Signal::STOP, child.id());
-                if written() {
-                    kill(rustix::process::Signal::TERM, child.id());
-                }
-                kill(rustix::process::Signal::CONT, child.id());
-                break;
-            }
-        }
-        child.wait().unwrap();
-        let names: Vec<String> =
-            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
-        assert!(names.iter().all(|n| !n.contains(".tmp-")), "a temporary file is left: {names:?}");
-        let text = std::fs::read_to_string(&out).unwrap();
-        if text != "precious" {
-            let demos: Value = serde_json::from_str(&text).expect("the new file is whole");
-            assert_eq!(demos["trajectories"].as_array().unwrap().len(), 5000);
-        }
-    }
+    let args = ["sample", "--mdp", grid.to_str().unwrap(), "--trajectories", "5000", "--horizon", "1000"];
+    common::check_signal_during_file_write(&args, &dir.path().join("demos.json"), |demos| {
+        assert_eq!(demos["trajectories"].as_array().unwrap().len(), 5000);
+    });
 }
 
 /// Progress and notes go to standard error; when it is gone (a pipe nobody reads, a

@@ -4,8 +4,6 @@
 mod common;
 
 use common::{check_input_error, run_ok, scratch, write};
-#[cfg(unix)]
-use common::{kill, spawn_quiet};
 
 #[track_caller]
 fn check_drive(dir: &std::path::Path, extra: &[&str], needles: &[&str]) {
@@ -139,28 +137,9 @@ fn outputs_are_checked_before_the_work_and_never_replace_an_input() {
 #[cfg(unix)]
 #[test]
 fn a_signal_during_a_scripted_drive_s_write_removes_its_private_directory() {
-    use std::os::unix::process::ExitStatusExt;
     let dir = scratch();
-    let d = dir.path();
-    let script = write(d, "script.txt", "right right left\n");
-    let tmpdir = d.join("tmp");
-    std::fs::create_dir(&tmpdir).unwrap();
-    let fifo = d.join("demo.fifo");
-    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
-    let mut child =
-        spawn_quiet(&["highway", "drive", "--out", fifo.to_str().unwrap(), "--script", &script], Some(&tmpdir));
-    let entries = || std::fs::read_dir(&tmpdir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>();
-    let written = || entries().iter().any(|d| std::fs::metadata(d.join("demo.fifo")).is_ok_and(|m| m.len() > 0));
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while !written() {
-        assert!(child.try_wait().unwrap().is_none(), "the drive ended without a reader of its FIFO");
-        assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    kill(rustix::process::Signal::TERM, child.id());
-    let status = child.wait().unwrap();
-    assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
-    assert!(entries().is_empty(), "left behind: {:?}", entries());
+    let script = write(dir.path(), "script.txt", "right right left\n");
+    common::check_signal_during_fifo_write(dir.path(), &["highway", "drive", "--script", &script]);
 }
 
 /// SIGTERM while a scripted drive writes a regular file: whatever the moment, no partial
@@ -173,34 +152,10 @@ fn a_signal_during_a_scripted_drive_s_write_removes_its_private_directory() {
 #[test]
 fn a_signal_during_a_scripted_drive_s_write_leaves_no_partial_file() {
     let dir = scratch();
-    let d = dir.path();
     // The longest drive, 36,000 ticks: a file of a few MB.
-    let script = write(d, "script.txt", &"right left\n".repeat(18_000));
-    let out = d.join("demo.json");
-    let args = ["highway", "drive", "--seconds", "3600", "--script", &script, "--out", out.to_str().unwrap()];
-    for _ in 0..5 {
-        std::fs::write(&out, "precious").unwrap();
-        let mut child = spawn_quiet(&args, None);
-        let tmp = d.join(format!(".demo.tmp-{}.json", child.id()));
-        let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
-        while child.try_wait().unwrap().is_none() {
-            if written() {
-                kill(rustix::process::Signal::STOP, child.id());
-                if written() {
-                    kill(rustix::process::Signal::TERM, child.id());
-                }
-                kill(rustix::process::Signal::CONT, child.id());
-                break;
-            }
-        }
-        child.wait().unwrap();
-        let names: Vec<String> =
-            std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
-        assert!(names.iter().all(|n| !n.contains(".tmp-")), "a temporary file is left: {names:?}");
-        let text = std::fs::read_to_string(&out).unwrap();
-        if text != "precious" {
-            let demo: serde_json::Value = serde_json::from_str(&text).expect("the new file is whole");
-            assert_eq!(demo["trajectories"][0]["states"].as_array().unwrap().len(), 36_000);
-        }
-    }
+    let script = write(dir.path(), "script.txt", &"right left\n".repeat(18_000));
+    let args = ["highway", "drive", "--seconds", "3600", "--script", &script];
+    common::check_signal_during_file_write(&args, &dir.path().join("demo.json"), |demo| {
+        assert_eq!(demo["trajectories"][0]["states"].as_array().unwrap().len(), 36_000);
+    });
 }

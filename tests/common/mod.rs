@@ -271,3 +271,67 @@ pub fn kill(signal: rustix::process::Signal, pid: u32) {
     let pid = rustix::process::Pid::from_raw(pid as i32).expect("a child's pid is positive");
     rustix::process::kill_process(pid, signal).expect("the signal is sent");
 }
+
+/// SIGTERM while `apprentice ARGS --out FIFO` writes into a FIFO that nobody reads: the
+/// finished output waits in a private directory of `$TMPDIR` (`dir/tmp`) while opening
+/// the FIFO blocks, for ever, so the signal always arrives during the write. Checks that
+/// the directory is removed and that the process ends by the signal.
+#[cfg(unix)]
+pub fn check_signal_during_fifo_write(dir: &Path, args: &[&str]) {
+    use std::os::unix::process::ExitStatusExt;
+    let tmpdir = dir.join("tmp");
+    std::fs::create_dir(&tmpdir).unwrap();
+    let fifo = dir.join("out.fifo");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let args: Vec<&str> = args.iter().copied().chain(["--out", fifo.to_str().unwrap()]).collect();
+    let mut child = spawn_quiet(&args, Some(&tmpdir));
+    let entries = || std::fs::read_dir(&tmpdir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>();
+    let written = || entries().iter().any(|d| std::fs::metadata(d.join("out.fifo")).is_ok_and(|m| m.len() > 0));
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while !written() {
+        assert!(child.try_wait().unwrap().is_none(), "apprentice {args:?} ended without a reader of its FIFO");
+        assert!(std::time::Instant::now() < deadline, "no file in a private directory: {:?}", entries());
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    kill(rustix::process::Signal::TERM, child.id());
+    let status = child.wait().unwrap();
+    assert_eq!(status.signal(), Some(15), "ended by SIGTERM: {status}");
+    assert!(entries().is_empty(), "left behind: {:?}", entries());
+}
+
+/// SIGTERM while `apprentice ARGS --out OUT` writes the regular file `OUT` (a `.json`),
+/// five times: whatever the moment, no partial temporary file is left beside it, and
+/// `OUT` holds the old file or a whole new one (`whole` checks the new one). The write
+/// is caught in the act where possible: once the temporary file has content the process
+/// is stopped (SIGSTOP), and if the file is still there, SIGTERM is sent with SIGCONT.
+/// (The writer may still finish first: the file is then whole.)
+#[cfg(unix)]
+pub fn check_signal_during_file_write(args: &[&str], out: &Path, whole: impl Fn(&Value)) {
+    let dir = out.parent().unwrap();
+    let stem = out.file_stem().unwrap().to_str().unwrap();
+    let args: Vec<&str> = args.iter().copied().chain(["--out", out.to_str().unwrap()]).collect();
+    for _ in 0..5 {
+        std::fs::write(out, "precious").unwrap();
+        let mut child = spawn_quiet(&args, None);
+        let tmp = dir.join(format!(".{stem}.tmp-{}.json", child.id()));
+        let written = || std::fs::metadata(&tmp).is_ok_and(|m| m.len() > 0);
+        while child.try_wait().unwrap().is_none() {
+            if written() {
+                kill(rustix::process::Signal::STOP, child.id());
+                if written() {
+                    kill(rustix::process::Signal::TERM, child.id());
+                }
+                kill(rustix::process::Signal::CONT, child.id());
+                break;
+            }
+        }
+        child.wait().unwrap();
+        let names: Vec<String> =
+            std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        assert!(names.iter().all(|n| !n.contains(".tmp-")), "a temporary file is left: {names:?}");
+        let text = std::fs::read_to_string(out).unwrap();
+        if text != "precious" {
+            whole(&serde_json::from_str(&text).expect("the new file is whole"));
+        }
+    }
+}
