@@ -558,15 +558,18 @@ pub fn read_weights(path: &Path, k: usize) -> Result<Vec<f64>> {
             .ok_or_else(|| FormatError::invalid(path, "no reward_weights array in this npz file"))?;
         return check_weights(path, "reward_weights", w, k);
     }
-    let _: serde_json::Value = parse_json(path, &bytes)?;
-    // Parsed again by its form, so that an error names its entry or field.
+    // Parsed by its form, so that an error names its entry or field.
     match bytes.iter().find(|b| !b.is_ascii_whitespace()) {
         Some(b'[') => check_weights(path, "weights", parse_json::<Vec<f64>>(path, &bytes)?, k),
         Some(b'{') => check_weights(path, "weights", parse_json::<WeightsObject>(path, &bytes)?.reward_weights, k),
-        _ => Err(FormatError::invalid(
-            path,
-            "expected a json array of numbers or an object with a \"reward_weights\" array",
-        )),
+        _ => {
+            // Not JSON at all gets the parser's message; other JSON, the format's.
+            let _: serde_json::Value = parse_json(path, &bytes)?;
+            Err(FormatError::invalid(
+                path,
+                "expected a json array of numbers or an object with a \"reward_weights\" array",
+            ))
+        }
     }
 }
 

@@ -20,19 +20,6 @@ fn run_with(args: &[&str], stdin: Stdio, stdout: Stdio) -> Output {
         .expect("the binary runs")
 }
 
-/// Expects the clean input error of `check_input_error` (exit 2, one line naming every
-/// `needle`, no panic), for a run whose stdout may be a file.
-#[track_caller]
-fn check_refused(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "expected exit 2, stderr: {stderr}");
-    assert!(!stderr.contains("panicked"), "panicked: {stderr}");
-    assert_eq!(stderr.trim_end().lines().count(), 1, "expected a one-line error, got: {stderr}");
-    for needle in needles {
-        assert!(stderr.contains(needle), "stderr {stderr:?} does not mention {needle:?}");
-    }
-}
-
 fn open(path: &str) -> Stdio {
     Stdio::from(std::fs::File::open(path).unwrap())
 }
@@ -73,8 +60,9 @@ fn the_input_through_a_descriptor_is_not_written() {
         // The input read through the descriptor, or by its name.
         for input in ["/dev/stdin", mdp.as_str()] {
             let output = run_with(&sample(input, out), open(&mdp), Stdio::piped());
-            check_refused(
+            common::check_refused(
                 &output,
+                "sample",
                 &[&format!("--out {out} is the file given to --mdp ({input})"), "destroy the input"],
             );
             assert!(output.stdout.is_empty());
@@ -83,10 +71,10 @@ fn the_input_through_a_descriptor_is_not_written() {
     }
     // The file by its name, the input through the descriptor.
     let output = run_with(&sample("/dev/stdin", &mdp), open(&mdp), Stdio::piped());
-    check_refused(&output, &["is the file given to --mdp (/dev/stdin)"]);
+    common::check_refused(&output, "sample", &["is the file given to --mdp (/dev/stdin)"]);
     // `--out /dev/stdout >> mdp.json`.
     let output = run_with(&sample(&mdp, "/dev/stdout"), Stdio::null(), appending(&mdp));
-    check_refused(&output, &["--out /dev/stdout is the file given to --mdp"]);
+    common::check_refused(&output, "sample", &["--out /dev/stdout is the file given to --mdp"]);
     assert_eq!(std::fs::read(&mdp).unwrap(), before);
     let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(names, ["victim.json"], "no temporary file is left");
@@ -140,7 +128,7 @@ fn descriptors_that_are_not_the_input_are_written() {
     // A character device is not the input even when it is read from: `/dev/null` on
     // both sides fails on the (empty) MDP, not on the output.
     let output = run_with(&sample("/dev/stdin", "/dev/stdout"), Stdio::null(), Stdio::null());
-    check_refused(&output, &["/dev/stdin"]);
+    common::check_refused(&output, "sample", &["/dev/stdin"]);
     assert!(!String::from_utf8_lossy(&output.stderr).contains("is the file given to"));
 }
 

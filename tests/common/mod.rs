@@ -43,14 +43,22 @@ pub fn run_ok(args: &[&str]) -> String {
 #[track_caller]
 pub fn check_input_error(args: &[&str], needles: &[&str]) {
     let out = run(args);
+    check_refused(&out, &format!("apprentice {args:?}"), needles);
+    assert!(out.stdout.is_empty(), "stdout not empty: {}", String::from_utf8_lossy(&out.stdout));
+}
+
+/// The stderr half of [`check_input_error`], for a run made by the caller (whose stdout
+/// may be a file): exit code 2, one line on stderr containing every `needle`, no panic.
+/// `what` names the run in the messages.
+#[track_caller]
+pub fn check_refused(out: &Output, what: &str, needles: &[&str]) {
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "apprentice {args:?}: expected exit 2, stderr: {stderr}");
-    assert!(!stderr.contains("panicked"), "apprentice {args:?} panicked: {stderr}");
+    assert_eq!(out.status.code(), Some(2), "{what}: expected exit 2, stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "{what} panicked: {stderr}");
     assert_eq!(stderr.trim_end().lines().count(), 1, "expected a one-line error, got: {stderr}");
     for needle in needles {
         assert!(stderr.contains(needle), "stderr {stderr:?} does not mention {needle:?}");
     }
-    assert!(out.stdout.is_empty(), "stdout not empty: {}", String::from_utf8_lossy(&out.stdout));
 }
 
 /// A scratch directory removed at the end of the test.

@@ -113,8 +113,13 @@ fn upper_bound(d: &[Vec<f64>], lambda: &[f64]) -> f64 {
 }
 
 fn lower_bound(d: &[Vec<f64>], w: &[f64]) -> f64 {
+    margin(d, w).max(0.0)
+}
+
+/// The margin `min_j -u . d_j` that `u = w / max(1, ||w||)` attains (Eq. 10's objective).
+fn margin(d: &[Vec<f64>], w: &[f64]) -> f64 {
     let scale = norm(w).max(1.0);
-    d.iter().map(|dj| -dot(w, dj) / scale).fold(f64::INFINITY, f64::min).max(0.0)
+    d.iter().map(|dj| -dot(w, dj) / scale).fold(f64::INFINITY, f64::min)
 }
 
 /// Default Clarabel settings, silenced.
@@ -256,16 +261,15 @@ pub(crate) fn max_margin_with(
     // is taken where it attains the cone solver's margin up to round-off (the cone
     // solver's own w is near-optimal, so ties are the rule): not where mu_E is in the
     // hull up to round-off, whose normal is noise.
-    let attained = |w: &[f64]| d.iter().map(|dj| -dot(w, dj)).fold(f64::INFINITY, f64::min) / norm(w).max(1.0);
     if let Some(weights) = min_norm_point(&d) {
         let support: Vec<usize> = (0..n).filter(|&j| weights[j] > 0.0).collect();
         let x = affine_nearest(&d, &support).unwrap_or_else(|| combination(&d, &weights));
         let nx = norm(&x);
         if nx > EXACT_MARGIN_MIN {
             let exact: Vec<f64> = x.iter().map(|v| -v / nx).collect();
-            let t_exact = attained(&exact);
+            let t_exact = margin(&d, &exact);
             // `lower` (at least 0) is the certified bound the cone solver's w attains.
-            if t_exact >= attained(&w).max(lower) - EXACT_MARGIN_MIN {
+            if t_exact >= margin(&d, &w).max(lower) - EXACT_MARGIN_MIN {
                 return Ok(Margin { w: exact, t: t_exact.max(0.0) * scale + 0.0 });
             }
         }
