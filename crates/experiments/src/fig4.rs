@@ -18,7 +18,7 @@
 
 use envs_gridworld::{Gridworld, GridworldConfig};
 use irl::Method;
-use mdp_core::{Features, TabularMdp, Trajectory, dot};
+use mdp_core::{Features, Policy, TabularMdp, Trajectory, dot};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -161,31 +161,68 @@ pub struct Fig4Row {
     pub instances: usize,
 }
 
-/// Performance of the best policy of an IRL run and of its mixture, under `w*`.
-fn irl_performance(
+/// The projection run of one curve, from `mu_hat_E` (Eq. 5) of `demos`.
+fn learn(
     mdp: &TabularMdp,
     features: &Features,
     demos: &[Trajectory],
-    true_weights: &[f64],
-    all_mus: impl Fn(&irl::Outcome) -> Result<Vec<Vec<f64>>>,
     config: &Fig4Config,
     seed: u64,
-) -> Result<(f64, f64, usize)> {
+) -> Result<irl::Outcome> {
     let mu_hat = irl::mu_expert_empirical(mdp, features, demos)?;
-    let scale = 1.0 - mdp.gamma();
     let irl_config = irl::Config {
         method: Method::Projection,
-        epsilon: config.scaled_epsilon / scale,
+        epsilon: config.scaled_epsilon / (1.0 - mdp.gamma()),
         max_iterations: config.iterations,
         seed,
     };
-    let outcome = irl::apprenticeship(mdp, features, &mu_hat, &solvers::ValueIteration::default(), &irl_config)?;
-    // Values under w* need mu over all 64 features, whatever features the run used.
-    let mus = all_mus(&outcome)?;
+    Ok(irl::apprenticeship(mdp, features, &mu_hat, &solvers::ValueIteration::default(), &irl_config)?)
+}
+
+/// `(1 - gamma) w* . mu` of the run's best policy under `w*` (the paper's measure) and of
+/// its mixture, given `mu` of each of its policies on all the features.
+fn performance(outcome: &irl::Outcome, mus: &[Vec<f64>], true_weights: &[f64], scale: f64) -> Result<(f64, f64)> {
     let best = mus.iter().map(|mu| dot(true_weights, mu)).fold(f64::NEG_INFINITY, f64::max);
     let mixture = outcome.mixture()?;
-    let mixture_value: f64 = mixture.weights.iter().zip(&mus).map(|(l, mu)| l * dot(true_weights, mu)).sum();
-    Ok((scale * best, scale * mixture_value, outcome.iterations.len() - 1))
+    let mixture_value: f64 = mixture.weights.iter().zip(mus).map(|(l, mu)| l * dot(true_weights, mu)).sum();
+    Ok((scale * best, scale * mixture_value))
+}
+
+/// MDPs of at least this many states are scored by the multigrid evaluator, smaller ones
+/// by the sparse LU (the rule `irl` itself follows for its own `mu`).
+const ITERATIVE_MIN_STATES: usize = 4096;
+
+/// Exact feature expectations (Eq. 4) of the policies an instance scores (the expert,
+/// the IRL runs' policies, the baselines): the sparse LU on small MDPs, on large ones
+/// the multigrid [`mdp_core::IterativeEvaluator`], each visitation certified within
+/// [`irl::EXPERT_TOLERANCE`]` / (1 - gamma)` in the 1-norm (so each score within
+/// `1e-12 max|w*|`) and started from the last one. With a sparse LU per policy instead,
+/// instance 0 of the paper's scale took 28.4 s on one thread instead of 21.7 s.
+enum Scorer<'m> {
+    Lu(mdp_core::Evaluator<'m>),
+    Iterative { evaluator: Box<mdp_core::IterativeEvaluator<'m>>, last: Option<Vec<f64>> },
+}
+
+impl<'m> Scorer<'m> {
+    fn new(mdp: &'m TabularMdp) -> Result<Self> {
+        Ok(if mdp.n_states() >= ITERATIVE_MIN_STATES {
+            Scorer::Iterative { evaluator: Box::new(mdp_core::IterativeEvaluator::new(mdp)), last: None }
+        } else {
+            Scorer::Lu(mdp_core::Evaluator::new(mdp)?)
+        })
+    }
+
+    fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
+        let d = match self {
+            Scorer::Lu(evaluator) => evaluator.factorize(policy)?.visitation(),
+            Scorer::Iterative { evaluator, last } => {
+                evaluator.set_policy(policy)?;
+                let d = evaluator.visitation(irl::EXPERT_TOLERANCE, last.as_deref())?.solution;
+                last.insert(d).clone()
+            }
+        };
+        Ok(mdp_core::features_from_visitation(features, policy, &d))
+    }
 }
 
 /// Runs instance `instance` of Figure 4.
@@ -196,40 +233,32 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
     let scale = 1.0 - mdp.gamma();
     let expert = solvers::optimal_plan(mdp, &features.reward(w_star)?)?;
-    let value = |policy: &mdp_core::Policy| -> Result<f64> {
-        Ok(scale * dot(w_star, &mdp_core::feature_expectations(mdp, features, policy)?))
-    };
-    let expert_value = value(&expert.policy)?;
+    let mut scorer = Scorer::new(mdp)?;
+    let expert_value = scale * dot(w_star, &scorer.mu(features, &expert.policy)?);
     let m_max = *config.m_values.last().expect("validated non-empty");
     let mut rng = rand::rngs::StdRng::seed_from_u64(run_seed(seed, 1));
     let demos = mdp_core::sample_trajectories(mdp, &expert.policy, m_max, config.horizon, &mut rng);
     let nonzero = world.nonzero_features();
     let reduced = features.select(&nonzero)?;
     let regions = world.regions();
-    let all_mus = |outcome: &irl::Outcome| -> Result<Vec<Vec<f64>>> {
-        let evaluator = mdp_core::Evaluator::new(mdp)?;
-        outcome
-            .iterations
-            .iter()
-            .map(|it| {
-                let d = evaluator.factorize(&it.policy)?.visitation();
-                Ok(mdp_core::features_from_visitation(features, &it.policy, &d))
-            })
-            .collect()
-    };
     let mut points = Vec::new();
     for &m in &config.m_values {
         let sample = &demos[..m];
-        let (all, all_mixture, all_calls) =
-            irl_performance(mdp, features, sample, w_star, |o| Ok(o.mus()), config, seed)?;
-        let (nz, nz_mixture, nz_calls) = irl_performance(mdp, &reduced, sample, w_star, all_mus, config, seed)?;
+        let all_run = learn(mdp, features, sample, config, seed)?;
+        let (all, all_mixture) = performance(&all_run, &all_run.mus(), w_star, scale)?;
+        let nz_run = learn(mdp, &reduced, sample, config, seed)?;
+        // Values under w* need mu over all 64 features, whatever features the run used.
+        let nz_mus: Vec<Vec<f64>> =
+            nz_run.iterations.iter().map(|it| scorer.mu(features, &it.policy)).collect::<Result<_>>()?;
+        let (nz, nz_mixture) = performance(&nz_run, &nz_mus, w_star, scale)?;
+        let mut value = |policy: &Policy| -> Result<f64> { Ok(scale * dot(w_star, &scorer.mu(features, policy)?)) };
         let mimic = value(&irl::mimic(sample, mdp.n_states(), mdp.n_actions())?)?;
         let stochastic = value(&irl::parameterized_stochastic(sample, &regions, mdp.n_actions())?)?;
         let majority = value(&irl::parameterized_majority(sample, &regions, mdp.n_actions())?)?;
         points.push(Fig4Point {
             m,
             values: vec![expert_value, all, nz, mimic, stochastic, majority, all_mixture, nz_mixture],
-            planner_calls: [all_calls, nz_calls],
+            planner_calls: [all_run.iterations.len() - 1, nz_run.iterations.len() - 1],
         });
     }
     Ok(Fig4Run { instance, nonzero_features: nonzero.len(), points })
@@ -273,6 +302,36 @@ mod tests {
         assert_eq!(default_horizon(0.99, 1e-3), 688);
         // The horizon used before: its floor, 0.00124, was above the rule's 1e-3.
         assert!(0.99f64.powi(459) / 8.0 > 1e-3);
+    }
+
+    #[test]
+    fn the_multigrid_scores_match_the_sparse_lu() {
+        // 64 x 64 = 4096 states: the smallest world scored by the multigrid.
+        let world =
+            Gridworld::new(&GridworldConfig { size: 64, macrocell: 16, ..GridworldConfig::default() }, 7).unwrap();
+        let (mdp, features) = (world.mdp(), world.features());
+        assert_eq!(mdp.n_states(), ITERATIVE_MIN_STATES);
+        let mut scorer = Scorer::new(mdp).unwrap();
+        assert!(matches!(scorer, Scorer::Iterative { .. }));
+        let optimal = solvers::optimal_plan(mdp, &features.reward(world.true_weights()).unwrap()).unwrap().policy;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let demos = mdp_core::sample_trajectories(mdp, &optimal, 20, 300, &mut rng);
+        let policies = [
+            optimal.clone(),
+            irl::mimic(&demos, mdp.n_states(), mdp.n_actions()).unwrap(),
+            irl::parameterized_stochastic(&demos, &world.regions(), mdp.n_actions()).unwrap(),
+            Policy::deterministic((0..mdp.n_states()).map(|s| (s * 7 + s / 64) % 4).collect(), 4).unwrap(),
+            optimal,
+        ];
+        // The certificate: the visitation within 1e-12 / (1 - gamma) in the 1-norm, so
+        // each indicator feature's mu too; the LU's own rounding is far below it.
+        let bound = irl::EXPERT_TOLERANCE / (1.0 - mdp.gamma());
+        for (i, policy) in policies.iter().enumerate() {
+            let got = scorer.mu(features, policy).unwrap();
+            let lu = mdp_core::feature_expectations(mdp, features, policy).unwrap();
+            let error = got.iter().zip(&lu).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(error <= bound, "policy {i}: {error:e} > {bound:e}");
+        }
     }
 
     #[test]
