@@ -192,8 +192,8 @@ fn performance(outcome: &irl::Outcome, mus: &[Vec<f64>], true_weights: &[f64], s
 /// by the sparse LU (the rule `irl` itself follows for its own `mu`).
 const ITERATIVE_MIN_STATES: usize = 4096;
 
-/// Exact feature expectations (Eq. 4) of the policies an instance scores (the expert,
-/// the IRL runs' policies, the baselines): the sparse LU on small MDPs, on large ones
+/// Exact feature expectations (Eq. 4) of the policies an instance scores that no IRL
+/// run has scored already (the expert, the baselines): the sparse LU on small MDPs, on large ones
 /// the multigrid [`mdp_core::IterativeEvaluator`], each visitation certified within
 /// [`irl::EXPERT_TOLERANCE`]` / (1 - gamma)` in the 1-norm (so each score within
 /// `1e-12 max|w*|`) and started from the last one. With a sparse LU per policy instead,
@@ -240,6 +240,7 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     let demos = mdp_core::sample_trajectories(mdp, &expert.policy, m_max, config.horizon, &mut rng);
     let nonzero = world.nonzero_features();
     let reduced = features.select(&nonzero)?;
+    let nonzero_weights: Vec<f64> = nonzero.iter().map(|&j| w_star[j]).collect();
     let regions = world.regions();
     let mut points = Vec::new();
     for &m in &config.m_values {
@@ -247,10 +248,9 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
         let all_run = learn(mdp, features, sample, config, seed)?;
         let (all, all_mixture) = performance(&all_run, &all_run.mus(), w_star, scale)?;
         let nz_run = learn(mdp, &reduced, sample, config, seed)?;
-        // Values under w* need mu over all 64 features, whatever features the run used.
-        let nz_mus: Vec<Vec<f64>> =
-            nz_run.iterations.iter().map(|it| scorer.mu(features, &it.policy)).collect::<Result<_>>()?;
-        let (nz, nz_mixture) = performance(&nz_run, &nz_mus, w_star, scale)?;
+        // w* is zero off the non-zero features: w* . mu(pi) = w*_nz . mu_nz(pi), the
+        // run's own mu.
+        let (nz, nz_mixture) = performance(&nz_run, &nz_run.mus(), &nonzero_weights, scale)?;
         let mut value = |policy: &Policy| -> Result<f64> { Ok(scale * dot(w_star, &scorer.mu(features, policy)?)) };
         let mimic = value(&irl::mimic(sample, mdp.n_states(), mdp.n_actions())?)?;
         let stochastic = value(&irl::parameterized_stochastic(sample, &regions, mdp.n_actions())?)?;
@@ -332,6 +332,32 @@ mod tests {
             let error = got.iter().zip(&lu).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(error <= bound, "policy {i}: {error:e} > {bound:e}");
         }
+    }
+
+    #[test]
+    fn the_nonzero_curves_match_mu_on_all_the_features() {
+        // run's non-zero-features scores come from the run's own mu (w* is zero off those
+        // features); here they are recomputed from mu on all the features, by the LU.
+        let config = Fig4Config { size: 16, macrocell: 4, m_values: vec![3], iterations: 10, ..Fig4Config::paper() };
+        let point = run(&config, 0).unwrap().points.remove(0);
+        let seed = run_seed(config.seed, 0);
+        let world = Gridworld::new(&config.grid(), seed).unwrap();
+        let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
+        assert!(world.nonzero_features().len() < w_star.len(), "the instance should have zero weights");
+        let expert = solvers::optimal_plan(mdp, &features.reward(w_star).unwrap()).unwrap().policy;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(run_seed(seed, 1));
+        let demos = mdp_core::sample_trajectories(mdp, &expert, 3, config.horizon, &mut rng);
+        let reduced = features.select(&world.nonzero_features()).unwrap();
+        let nz_run = learn(mdp, &reduced, &demos, &config, seed).unwrap();
+        assert_eq!(nz_run.iterations.len() - 1, point.planner_calls[1]);
+        let all: Vec<Vec<f64>> = nz_run
+            .iterations
+            .iter()
+            .map(|it| mdp_core::feature_expectations(mdp, features, &it.policy).unwrap())
+            .collect();
+        let (best, mixture) = performance(&nz_run, &all, w_star, 1.0 - mdp.gamma()).unwrap();
+        assert!((point.values[2] - best).abs() <= 1e-12, "{} against {best}", point.values[2]);
+        assert!((point.values[7] - mixture).abs() <= 1e-12, "{} against {mixture}", point.values[7]);
     }
 
     #[test]
