@@ -365,9 +365,10 @@ pub fn keep_in_temp(name: &str, bytes: &[u8]) -> io::Result<PathBuf> {
     Ok(path)
 }
 
-/// Fails if writing `out` would replace or append to the file `input`: the output would
-/// destroy the input it was made from. The same file through any path, symbolic or hard
-/// link, or descriptor (`--mdp /dev/stdin --out /dev/stdin < mdp.json`, or `--out
+/// Fails if `out` is the file `input`: writing it would replace or append to the input it
+/// was made from (a hard link would instead be split from the input, which cannot be
+/// what was meant either). The same file through any path, symbolic or hard link, or
+/// descriptor (`--mdp /dev/stdin --out /dev/stdin < mdp.json`, or `--out
 /// /dev/stdout >> mdp.json`) is refused; a new file, another file, and a character
 /// device (a terminal, `/dev/null`: `--mdp /dev/stdin --out /dev/stdout` at a terminal)
 /// are not.
@@ -381,7 +382,7 @@ pub fn check_not_input(out: &Path, out_flag: &str, input: &Path, input_flag: &st
     };
     if same {
         return Err(format!(
-            "{out_flag} {} is the file given to {input_flag} ({}): writing it would destroy the input",
+            "{out_flag} {} is the file given to {input_flag} ({}): give another output file",
             out.display(),
             input.display()
         ));

@@ -63,7 +63,7 @@ fn the_input_through_a_descriptor_is_not_written() {
             common::check_refused(
                 &output,
                 "sample",
-                &[&format!("--out {out} is the file given to --mdp ({input})"), "destroy the input"],
+                &[&format!("--out {out} is the file given to --mdp ({input})"), "give another output file"],
             );
             assert!(output.stdout.is_empty());
             assert_eq!(std::fs::read(&mdp).unwrap(), before, "--mdp {input} --out {out}");

@@ -82,7 +82,7 @@ fn outputs_are_checked_before_the_work_and_never_replace_an_input() {
     // `--out` is the script: refused, and the script is as it was.
     check_input_error(
         &["highway", "drive", "--out", &script, "--script", &script],
-        &["--out", "is the file given to --script", "destroy the input"],
+        &["--out", "is the file given to --script", "give another output file"],
     );
     assert_eq!(std::fs::read_to_string(&script).unwrap(), "right right\n");
     // Through a link too.
