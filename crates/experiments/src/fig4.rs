@@ -192,12 +192,13 @@ fn performance(outcome: &irl::Outcome, mus: &[Vec<f64>], true_weights: &[f64], s
 /// by the sparse LU (the rule `irl` itself follows for its own `mu`).
 const ITERATIVE_MIN_STATES: usize = 4096;
 
-/// Exact feature expectations (Eq. 4) of the policies an instance scores that no IRL
-/// run has scored already (the expert, the baselines): the sparse LU on small MDPs, on large ones
-/// the multigrid [`mdp_core::IterativeEvaluator`], each visitation certified within
-/// [`irl::EXPERT_TOLERANCE`]` / (1 - gamma)` in the 1-norm (so each score within
-/// `1e-12 max|w*|`) and started from the last one. With a sparse LU per policy instead,
-/// instance 0 of the paper's scale took 28.4 s on one thread instead of 21.7 s.
+/// Exact feature expectations (Eq. 4) of the policies of an instance that no IRL run
+/// has scored already (the expert, the baselines): the sparse LU on small MDPs; on
+/// large ones the multigrid [`mdp_core::IterativeEvaluator`], each visitation certified
+/// within [`irl::EXPERT_TOLERANCE`]` / (1 - gamma)` in the 1-norm (so each score within
+/// `1e-12 max|w*|`) and started from the last one. With a sparse LU for every score
+/// (these and the non-zero-features run's policies), instance 0 of the paper's scale
+/// took 28.4 s on one thread, against 18.3 s now (docs/reproduction.md, "Time").
 enum Scorer<'m> {
     Lu(mdp_core::Evaluator<'m>),
     Iterative { evaluator: Box<mdp_core::IterativeEvaluator<'m>>, last: Option<Vec<f64>> },
@@ -321,6 +322,7 @@ mod tests {
             irl::mimic(&demos, mdp.n_states(), mdp.n_actions()).unwrap(),
             irl::parameterized_stochastic(&demos, &world.regions(), mdp.n_actions()).unwrap(),
             Policy::deterministic((0..mdp.n_states()).map(|s| (s * 7 + s / 64) % 4).collect(), 4).unwrap(),
+            // Again, from another policy's visitation.
             optimal,
         ];
         // The certificate: the visitation within 1e-12 / (1 - gamma) in the 1-norm, so
