@@ -5,7 +5,8 @@
 //! expert is the optimal policy for `w*`. It is sampled for `max(m_values)`
 //! trajectories of `horizon` steps from one seeded RNG, and the estimate for `m` uses
 //! the first `m` of them, so the curves of one instance are nested samples. For each
-//! `m` the performance `(1 - gamma) w* . mu(pi)` (exact, Eq. 4) is recorded for:
+//! `m` the performance `(1 - gamma) w* . mu(pi)` (Eq. 4; exact below 4096 states, else
+//! certified within `1e-10 max|w*|`, see [`run`]) is recorded for:
 //!
 //! - `expert`: the expert itself (independent of `m`);
 //! - `irl-all-features`: the projection method on all 64 macrocell features, from
@@ -18,7 +19,7 @@
 
 use envs_gridworld::{Gridworld, GridworldConfig};
 use irl::Method;
-use mdp_core::{Features, Policy, TabularMdp, Trajectory, dot};
+use mdp_core::{Features, MuSolver, Policy, TabularMdp, Trajectory, dot};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -188,44 +189,6 @@ fn performance(outcome: &irl::Outcome, mus: &[Vec<f64>], true_weights: &[f64], s
     Ok((scale * best, scale * mixture_value))
 }
 
-/// MDPs of at least this many states are scored by the multigrid evaluator, smaller ones
-/// by the sparse LU (the rule `irl` itself follows for its own `mu`).
-const ITERATIVE_MIN_STATES: usize = 4096;
-
-/// Exact feature expectations (Eq. 4) of the policies of an instance that no IRL run
-/// has scored already (the expert, the baselines): the sparse LU on small MDPs; on
-/// large ones the multigrid [`mdp_core::IterativeEvaluator`], each visitation certified
-/// within [`irl::EXPERT_TOLERANCE`]` / (1 - gamma)` in the 1-norm (so each score within
-/// `1e-12 max|w*|`) and started from the last one. With a sparse LU for every score
-/// (these and the non-zero-features run's policies), instance 0 of the paper's scale
-/// took 28.4 s on one thread, against 18.3 s now (docs/reproduction.md, "Time").
-enum Scorer<'m> {
-    Lu(mdp_core::Evaluator<'m>),
-    Iterative { evaluator: Box<mdp_core::IterativeEvaluator<'m>>, last: Option<Vec<f64>> },
-}
-
-impl<'m> Scorer<'m> {
-    fn new(mdp: &'m TabularMdp) -> Result<Self> {
-        Ok(if mdp.n_states() >= ITERATIVE_MIN_STATES {
-            Scorer::Iterative { evaluator: Box::new(mdp_core::IterativeEvaluator::new(mdp)), last: None }
-        } else {
-            Scorer::Lu(mdp_core::Evaluator::new(mdp)?)
-        })
-    }
-
-    fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
-        let d = match self {
-            Scorer::Lu(evaluator) => evaluator.factorize(policy)?.visitation(),
-            Scorer::Iterative { evaluator, last } => {
-                evaluator.set_policy(policy)?;
-                let d = evaluator.visitation(irl::EXPERT_TOLERANCE, last.as_deref())?.solution;
-                last.insert(d).clone()
-            }
-        };
-        Ok(mdp_core::features_from_visitation(features, policy, &d))
-    }
-}
-
 /// Runs instance `instance` of Figure 4.
 pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     config.validate()?;
@@ -234,7 +197,10 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
     let (mdp, features, w_star) = (world.mdp(), world.features(), world.true_weights());
     let scale = 1.0 - mdp.gamma();
     let expert = solvers::optimal_plan(mdp, &features.reward(w_star)?)?;
-    let mut scorer = Scorer::new(mdp)?;
+    // The policies no IRL run scores (the expert, the baselines): exact below 4096 states,
+    // else certified within 1e-12 / (1 - gamma) in the 1-norm of their visitations, so
+    // (indicator features) each score within 1e-12 max|w*|.
+    let mut scorer = MuSolver::new(mdp, irl::EXPERT_TOLERANCE)?;
     let expert_value = scale * dot(w_star, &scorer.mu(features, &expert.policy)?);
     let m_max = *config.m_values.last().expect("validated non-empty");
     let mut rng = rand::rngs::StdRng::seed_from_u64(run_seed(seed, 1));
@@ -250,7 +216,8 @@ pub fn run(config: &Fig4Config, instance: usize) -> Result<Fig4Run> {
         let (all, all_mixture) = performance(&all_run, &all_run.mus(), w_star, scale)?;
         let nz_run = learn(mdp, &reduced, sample, config, seed)?;
         // w* is zero off the non-zero features: w* . mu(pi) = w*_nz . mu_nz(pi), the
-        // run's own mu.
+        // run's own mu (exact below 4096 states, else certified as in every IRL run:
+        // each score within 1e-10 max|w*|).
         let (nz, nz_mixture) = performance(&nz_run, &nz_run.mus(), &nonzero_weights, scale)?;
         let mut value = |policy: &Policy| -> Result<f64> { Ok(scale * dot(w_star, &scorer.mu(features, policy)?)) };
         let mimic = value(&irl::mimic(sample, mdp.n_states(), mdp.n_actions())?)?;
@@ -306,40 +273,11 @@ mod tests {
     }
 
     #[test]
-    fn the_multigrid_scores_match_the_sparse_lu() {
-        // 64 x 64 = 4096 states: the smallest world scored by the multigrid.
-        let world =
-            Gridworld::new(&GridworldConfig { size: 64, macrocell: 16, ..GridworldConfig::default() }, 7).unwrap();
-        let (mdp, features) = (world.mdp(), world.features());
-        assert_eq!(mdp.n_states(), ITERATIVE_MIN_STATES);
-        let mut scorer = Scorer::new(mdp).unwrap();
-        assert!(matches!(scorer, Scorer::Iterative { .. }));
-        let optimal = solvers::optimal_plan(mdp, &features.reward(world.true_weights()).unwrap()).unwrap().policy;
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let demos = mdp_core::sample_trajectories(mdp, &optimal, 20, 300, &mut rng);
-        let policies = [
-            optimal.clone(),
-            irl::mimic(&demos, mdp.n_states(), mdp.n_actions()).unwrap(),
-            irl::parameterized_stochastic(&demos, &world.regions(), mdp.n_actions()).unwrap(),
-            Policy::deterministic((0..mdp.n_states()).map(|s| (s * 7 + s / 64) % 4).collect(), 4).unwrap(),
-            // Again, from another policy's visitation.
-            optimal,
-        ];
-        // The certificate: the visitation within 1e-12 / (1 - gamma) in the 1-norm, so
-        // each indicator feature's mu too; the LU's own rounding is far below it.
-        let bound = irl::EXPERT_TOLERANCE / (1.0 - mdp.gamma());
-        for (i, policy) in policies.iter().enumerate() {
-            let got = scorer.mu(features, policy).unwrap();
-            let lu = mdp_core::feature_expectations(mdp, features, policy).unwrap();
-            let error = got.iter().zip(&lu).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            assert!(error <= bound, "policy {i}: {error:e} > {bound:e}");
-        }
-    }
-
-    #[test]
     fn the_nonzero_curves_match_mu_on_all_the_features() {
-        // run's non-zero-features scores come from the run's own mu (w* is zero off those
-        // features); here they are recomputed from mu on all the features, by the LU.
+        // `run`'s non-zero-features scores come from the run's own mu (w* is zero off
+        // those features); here they are recomputed from mu on all the features, by the
+        // LU. (On 256 states the run's own mu is the LU's too; at the paper's scale it is
+        // the multigrid's, certified.)
         let config = Fig4Config { size: 16, macrocell: 4, m_values: vec![3], iterations: 10, ..Fig4Config::paper() };
         let point = run(&config, 0).unwrap().points.remove(0);
         let seed = run_seed(config.seed, 0);
@@ -357,7 +295,12 @@ mod tests {
             .iter()
             .map(|it| mdp_core::feature_expectations(mdp, features, &it.policy).unwrap())
             .collect();
-        let (best, mixture) = performance(&nz_run, &all, w_star, 1.0 - mdp.gamma()).unwrap();
+        let scale = 1.0 - mdp.gamma();
+        let values: Vec<f64> = all.iter().map(|mu| scale * dot(w_star, mu)).collect();
+        let best = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let weights = nz_run.mixture().unwrap().weights;
+        assert_eq!(weights.len(), values.len());
+        let mixture: f64 = weights.iter().zip(&values).map(|(l, v)| l * v).sum();
         assert!((point.values[2] - best).abs() <= 1e-12, "{} against {best}", point.values[2]);
         assert!((point.values[7] - mixture).abs() <= 1e-12, "{} against {mixture}", point.values[7]);
     }

@@ -7,7 +7,8 @@
 //! i)`), the same optimal expert, the same nested samples of `max(m_values)`
 //! trajectories of `horizon` steps, so that these curves and those of
 //! [`fig4::run`](crate::fig4::run) describe the same runs (the `expert` curve is
-//! recorded here too, and equals fig4's). For each `m` the three methods learn from
+//! recorded here too, by the sparse LU, and equals fig4's within `1e-12 max|w*|`: fig4
+//! scores it by the multigrid). For each `m` the three methods learn from
 //! `mu_hat_E` (Eq. 5) on all 64 macrocell features (footnote 7's `w*` is in the
 //! simplex, as LPAL and MWAL assume), and the performance `(1 - gamma) w* . mu` of
 //! their output is recorded exactly (Eq. 4): LPAL's policy, MWAL's uniform mixture,

@@ -1,10 +1,10 @@
 //! The expert's feature expectations `mu_E`: exactly from a policy (Eq. 4) or
 //! estimated from demonstrations (Eq. 5).
 
-use mdp_core::{Features, Policy, TabularMdp, Trajectory, empirical_feature_expectations};
+use mdp_core::{Features, MuSolver, Policy, TabularMdp, Trajectory, empirical_feature_expectations};
 
 use crate::error::{IrlError, Result};
-use crate::learn::{MuSolver, check_features};
+use crate::learn::check_features;
 
 /// The certified accuracy of [`mu_expert_exact`] on large MDPs: the visitation within
 /// `EXPERT_TOLERANCE / (1 - gamma)` of the exact one in the 1-norm.
@@ -17,7 +17,7 @@ pub const EXPERT_TOLERANCE: f64 = 1e-12;
 /// [`EXPERT_TOLERANCE`]` * max phi / (1 - gamma)` of the exact value.
 pub fn mu_expert_exact(mdp: &TabularMdp, features: &Features, expert: &Policy) -> Result<Vec<f64>> {
     check_features(mdp, features)?;
-    MuSolver::new(mdp, EXPERT_TOLERANCE)?.mu(features, expert)
+    Ok(MuSolver::new(mdp, EXPERT_TOLERANCE)?.mu(features, expert)?)
 }
 
 /// The estimate `mu_hat_E = (1/m) sum_i sum_t gamma^t phi(s_t^(i))` of Eq. 5 from `m`

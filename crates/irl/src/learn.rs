@@ -1,8 +1,6 @@
 //! The apprenticeship loop of Sec. 3 (max-margin) and Sec. 3.1 (projection).
 
-use mdp_core::{
-    Evaluator, FeatureKind, Features, IterativeEvaluator, Mixture, Policy, TabularMdp, dot, features_from_visitation,
-};
+use mdp_core::{FeatureKind, Features, Mixture, MuSolver, Policy, TabularMdp, dot};
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use solvers::Planner;
 
@@ -352,60 +350,15 @@ pub(crate) fn check_mu_expert(mu_expert: &[f64], k: usize) -> Result<()> {
 }
 
 /// MDPs with at least this many states get their feature expectations from the
-/// iterative (multigrid) evaluator; smaller ones from the sparse LU.
-pub(crate) const ITERATIVE_MU_MIN_STATES: usize = 4096;
+/// iterative (multigrid) evaluator; smaller ones from the sparse LU
+/// ([`mdp_core::MuSolver`]'s rule).
+pub(crate) const ITERATIVE_MU_MIN_STATES: usize = MuSolver::ITERATIVE_MIN_STATES;
 
 /// The certified relative accuracy of iterative feature expectations: the visitation is
 /// within `MU_TOLERANCE / (1 - gamma)` of the exact one in the 1-norm, so every entry of
 /// `mu` is within `MU_TOLERANCE * max phi / (1 - gamma)` of its exact value (about 1e-8 at
 /// the paper's gamma), far below the distances the loop resolves.
 pub(crate) const MU_TOLERANCE: f64 = 1e-10;
-
-/// How the crate computes `mu(pi)` (Eq. 4) for the policies of one MDP: a sparse LU
-/// per policy (exact, one symbolic factorisation), or the multigrid-preconditioned
-/// iterative solve, whose work grows about linearly with the MDP and whose accuracy is
-/// certified by its residual (see [`IterativeEvaluator`]), each solve started from the
-/// last visitation it computed.
-pub(crate) enum MuSolver<'m> {
-    Exact(Evaluator<'m>),
-    Iterative { evaluator: Box<IterativeEvaluator<'m>>, tolerance: f64, last: Option<Vec<f64>> },
-}
-
-impl<'m> MuSolver<'m> {
-    /// The LU below [`ITERATIVE_MU_MIN_STATES`] states, the iterative solve to
-    /// `tolerance` (relative, see [`IterativeEvaluator::visitation`]) from there on:
-    /// step 5 of the loop uses [`MU_TOLERANCE`].
-    pub(crate) fn new(mdp: &'m TabularMdp, tolerance: f64) -> Result<Self> {
-        if mdp.n_states() >= ITERATIVE_MU_MIN_STATES {
-            let evaluator = Box::new(IterativeEvaluator::new(mdp));
-            Ok(MuSolver::Iterative { evaluator, tolerance, last: None })
-        } else {
-            Self::exact(mdp)
-        }
-    }
-
-    /// The sparse LU whatever the size.
-    pub(crate) fn exact(mdp: &'m TabularMdp) -> Result<Self> {
-        Ok(MuSolver::Exact(Evaluator::new(mdp)?))
-    }
-
-    pub(crate) fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
-        match self {
-            MuSolver::Exact(evaluator) => {
-                let d = evaluator.factorize(policy)?.visitation();
-                Ok(features_from_visitation(features, policy, &d))
-            }
-            MuSolver::Iterative { evaluator, tolerance, last } => {
-                evaluator.set_policy(policy)?;
-                let d = evaluator.visitation(*tolerance, last.as_deref())?.solution;
-                let mu = features_from_visitation(features, policy, &d);
-                // Kept as the next solve's start (moved, not copied).
-                *last = Some(d);
-                Ok(mu)
-            }
-        }
-    }
-}
 
 /// What each method carries from one iteration to the next.
 enum State {

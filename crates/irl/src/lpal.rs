@@ -39,11 +39,10 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use mdp_core::{Features, Policy, TabularMdp, dot};
+use mdp_core::{Features, MuSolver, Policy, TabularMdp, dot};
 
 use crate::beyond::{BeyondIteration, BeyondMethod, BeyondOutcome, GameValue, check_inputs, distance, game_margin};
 use crate::error::{IrlError, Result};
-use crate::learn::MuSolver;
 
 const PROBLEM: &str = "lpal linear program";
 

@@ -28,7 +28,7 @@
 //! The planner is warm-started from the previous iteration's values: consecutive
 //! rewards differ by one multiplicative step, so those values are close.
 
-use mdp_core::{Features, TabularMdp};
+use mdp_core::{Features, MuSolver, TabularMdp};
 use solvers::Planner;
 
 use crate::beyond::{
@@ -36,7 +36,6 @@ use crate::beyond::{
     normalized,
 };
 use crate::error::{IrlError, Result};
-use crate::learn::MuSolver;
 
 /// The parameters of [`mwal`].
 #[derive(Debug, Clone, PartialEq)]
@@ -145,7 +144,7 @@ pub fn mwal(
     for t in 1..=t_max {
         let w = normalized(&weights);
         let plan = planner.plan(mdp, &features.reward(&w)?, warm.as_deref())?;
-        let j = set.add(plan.policy, |p| mu_solver.mu(features, p))?;
+        let j = set.add(plan.policy, |p| Ok(mu_solver.mu(features, p)?))?;
         let mu = &set.mus[j];
         upper = upper.min(scale * (advantage(&w, mu, mu_expert) + plan.suboptimality));
         for ((wi, &m), &e) in weights.iter_mut().zip(mu).zip(mu_expert) {

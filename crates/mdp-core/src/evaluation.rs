@@ -594,6 +594,90 @@ fn norm2(a: &[f64]) -> f64 {
     a.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
+/// Feature expectations `mu(pi)` (Eq. 4) of the policies of one MDP, one after another,
+/// by the method that suits its size: the sparse LU ([`Evaluator`], exact) below
+/// [`MuSolver::ITERATIVE_MIN_STATES`] states; from there the multigrid
+/// [`IterativeEvaluator`] (work and memory about linear in the states), each visitation
+/// certified within `tolerance / (1 - gamma)` in the 1-norm, so each entry of `mu`
+/// within `tolerance max|phi| / (1 - gamma)`, and started from the last one it
+/// computed (which only saves iterations). What the IRL loop uses for its `mu^(i)`.
+///
+/// ```
+/// use mdp_core::{Features, MuSolver, Policy, TabularMdp, Transition};
+///
+/// // Two states; action 0 stays, action 1 switches. Start in state 0.
+/// let t = |state, action, next_state| Transition { state, action, next_state, probability: 1.0 };
+/// let mdp = TabularMdp::new(2, 2, 0.9, vec![1.0, 0.0],
+///     [t(0, 0, 0), t(0, 1, 1), t(1, 0, 1), t(1, 1, 0)])?;
+/// let phi = Features::from_rows(&[vec![1.0, 0.0], vec![0.0, 1.0]])?;
+/// let mut solver = MuSolver::new(&mdp, 1e-12)?;
+/// // Stay: mu = (1, 0) / (1 - gamma). Switch: (1, gamma) / (1 - gamma^2).
+/// let stay = solver.mu(&phi, &Policy::deterministic(vec![0, 0], 2)?)?;
+/// let switch = solver.mu(&phi, &Policy::deterministic(vec![1, 1], 2)?)?;
+/// assert!((stay[0] - 10.0).abs() < 1e-12 && stay[1] == 0.0);
+/// assert!((switch[1] - 0.9 / (1.0 - 0.81)).abs() < 1e-12);
+/// # Ok::<(), mdp_core::MdpError>(())
+/// ```
+#[derive(Debug)]
+pub struct MuSolver<'m> {
+    method: MuMethod<'m>,
+}
+
+#[derive(Debug)]
+enum MuMethod<'m> {
+    Exact(Evaluator<'m>),
+    Iterative { evaluator: Box<IterativeEvaluator<'m>>, tolerance: f64, last: Option<Vec<f64>> },
+}
+
+impl<'m> MuSolver<'m> {
+    /// MDPs with at least this many states get the multigrid from [`MuSolver::new`].
+    pub const ITERATIVE_MIN_STATES: usize = 4096;
+
+    /// The sparse LU below [`MuSolver::ITERATIVE_MIN_STATES`] states, the multigrid to
+    /// `tolerance` (relative, as in [`IterativeEvaluator::visitation`]: finite and
+    /// non-negative) from there on.
+    pub fn new(mdp: &'m TabularMdp, tolerance: f64) -> Result<Self> {
+        if !(tolerance.is_finite() && tolerance >= 0.0) {
+            return Err(MdpError::Parameter {
+                name: "tolerance",
+                value: tolerance,
+                why: "expected a finite non-negative relative residual",
+            });
+        }
+        if mdp.n_states() >= Self::ITERATIVE_MIN_STATES {
+            let evaluator = Box::new(IterativeEvaluator::new(mdp));
+            Ok(Self { method: MuMethod::Iterative { evaluator, tolerance, last: None } })
+        } else {
+            Self::exact(mdp)
+        }
+    }
+
+    /// The sparse LU whatever the size.
+    pub fn exact(mdp: &'m TabularMdp) -> Result<Self> {
+        Ok(Self { method: MuMethod::Exact(Evaluator::new(mdp)?) })
+    }
+
+    /// `mu(policy)` for `features` of this MDP.
+    pub fn mu(&mut self, features: &Features, policy: &Policy) -> Result<Vec<f64>> {
+        match &mut self.method {
+            MuMethod::Exact(evaluator) => {
+                check_features(evaluator.mdp(), features)?;
+                let d = evaluator.factorize(policy)?.visitation();
+                Ok(features_from_visitation(features, policy, &d))
+            }
+            MuMethod::Iterative { evaluator, tolerance, last } => {
+                check_features(evaluator.mdp(), features)?;
+                evaluator.set_policy(policy)?;
+                let d = evaluator.visitation(*tolerance, last.as_deref())?.solution;
+                let mu = features_from_visitation(features, policy, &d);
+                // Kept as the next solve's start (moved, not copied).
+                *last = Some(d);
+                Ok(mu)
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use rand::{RngExt, SeedableRng, rngs::StdRng};
@@ -992,6 +1076,40 @@ mod tests {
         let roomy = iterative.values_capped(&reward, 1e-12, ITERATIVE_MAX_ITERATIONS).unwrap();
         assert_eq!(roomy.iterations, full.iterations);
         assert_eq!(roomy.solution, full.solution);
+    }
+
+    #[test]
+    fn mu_solver_matches_the_lu_within_its_certificate() {
+        // Three features in [0, 1] per state, not indicators.
+        let rows = |n: usize| -> Vec<Vec<f64>> {
+            (0..n).map(|s| vec![(s % 5) as f64 / 4.0, ((s * 7) % 11) as f64 / 10.0, 1.0]).collect()
+        };
+        // 64 x 64 = 4096 states: the multigrid, warm-started from one policy to the next.
+        let mdp = grid(64, 0.3, 0.99);
+        assert_eq!(mdp.n_states(), MuSolver::ITERATIVE_MIN_STATES);
+        let phi = Features::from_rows(&rows(mdp.n_states())).unwrap();
+        let tolerance = 1e-12;
+        let mut solver = MuSolver::new(&mdp, tolerance).unwrap();
+        assert!(matches!(solver.method, MuMethod::Iterative { .. }));
+        let policies = [random_policy(&mdp, 1, false), random_policy(&mdp, 2, true), random_policy(&mdp, 1, false)];
+        for (i, policy) in policies.iter().enumerate() {
+            let got = solver.mu(&phi, policy).unwrap();
+            let lu = feature_expectations(&mdp, &phi, policy).unwrap();
+            // Each entry within tolerance max|phi| / (1 - gamma), plus the LU's rounding.
+            let bound = tolerance / (1.0 - mdp.gamma()) + 1e-12 * lu[2];
+            let error = got.iter().zip(&lu).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(error <= bound, "policy {i}: {error:e} > {bound:e}");
+        }
+        // Below that size, the LU itself.
+        let small = grid(8, 0.3, 0.99);
+        let phi_small = Features::from_rows(&rows(64)).unwrap();
+        let policy = random_policy(&small, 3, true);
+        let mut solver = MuSolver::new(&small, tolerance).unwrap();
+        assert_eq!(solver.mu(&phi_small, &policy).unwrap(), feature_expectations(&small, &phi_small, &policy).unwrap());
+        // Bad inputs are errors.
+        assert!(matches!(solver.mu(&phi, &policy), Err(MdpError::Mismatch { got: 4096, expected: 64, .. })));
+        assert!(matches!(MuSolver::new(&small, f64::NAN), Err(MdpError::Parameter { name: "tolerance", .. })));
+        assert!(matches!(MuSolver::new(&small, -1.0), Err(MdpError::Parameter { name: "tolerance", .. })));
     }
 
     #[test]

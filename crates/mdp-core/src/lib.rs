@@ -25,7 +25,8 @@
 //! large MDPs use [`IterativeEvaluator`] (restarted GMRES with an aggregation
 //! multigrid, linear work and memory, each answer certified by its residual:
 //! `set_policy`, then `visitation(tol, warm)` or `values_for(reward_pi, tol, warm)`),
-//! as `irl::mu_expert_exact` and the IRL loop do from 4096 states.
+//! as `irl::mu_expert_exact` and the IRL loop do from 4096 states. [`MuSolver`] picks
+//! between the two by that size and computes `mu` for one policy after another.
 //!
 //! # Memory of feature maps
 //! [`Features`] stores `phi` densely (`8 k` bytes per state, or per `(state, action)`)
@@ -67,7 +68,7 @@ pub mod testing;
 
 pub use error::{MdpError, Result, shown};
 pub use evaluation::{
-    Certified, Evaluator, ITERATIVE_MAX_ITERATIONS, IterativeEvaluator, PolicySystem, discounted_visitation,
+    Certified, Evaluator, ITERATIVE_MAX_ITERATIONS, IterativeEvaluator, MuSolver, PolicySystem, discounted_visitation,
     feature_expectations, features_from_visitation, objective, policy_reward, policy_values,
 };
 pub use features::{FeatureKind, FeatureRow, Features, Reward, dot};
