@@ -181,7 +181,7 @@ fn learn(
 }
 
 /// `(1 - gamma) w* . mu` of the run's best policy under `w*` (the paper's measure) and of
-/// its mixture, given `mu` of each of its policies on all the features.
+/// its mixture, given `mu` of each of its policies and `w*` on the same features.
 fn performance(outcome: &irl::Outcome, mus: &[Vec<f64>], true_weights: &[f64], scale: f64) -> Result<(f64, f64)> {
     let best = mus.iter().map(|mu| dot(true_weights, mu)).fold(f64::NEG_INFINITY, f64::max);
     let mixture = outcome.mixture()?;
