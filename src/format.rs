@@ -82,8 +82,17 @@ pub struct MdpJson {
     /// The state features: dense rows or the sparse form.
     pub features: FeaturesJson,
     /// The true weights, `k` values.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "present")]
     pub reward_weights: Option<Vec<f64>>,
+}
+
+/// An optional field that, when present, must hold a value: `null` is refused like any
+/// other value of the wrong type (the schema of docs/formats.md says `array`), not
+/// read as the field's absence.
+fn present<'de, D: serde::Deserializer<'de>, T: Deserialize<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<T>, D::Error> {
+    T::deserialize(deserializer).map(Some)
 }
 
 /// A count or an index: a non-negative integer, written `3` or `3.0` (JSON Schema's

@@ -182,6 +182,9 @@ fn bad_features_and_weights() {
     let mut file = valid();
     file.as_object_mut().unwrap().remove("reward_weights");
     check_mdp(file.clone(), &["no reward_weights", "--weights"]);
+    // `null` is a value of the wrong type (the schema says array), not the field's
+    // absence: a black-box review found it read as "no reward_weights".
+    check_mdp(with("reward_weights", Value::Null), &["reward_weights: invalid type: null, expected a sequence"]);
     let dir = scratch();
     let mdp = write(dir.path(), "mdp.json", &file.to_string());
     // Errors name the entry or the field, as the MDP file's do.
