@@ -56,6 +56,7 @@ enum MethodArg {
     /// LPAL (Syed, Bowling & Schapire 2008): the dual LP of Sec. 6 over visitation rates.
     Lpal,
     /// MWAL (Syed & Schapire 2007): multiplicative weights; --max-iterations is its T.
+    /// LPAL and MWAL assume true weights in the simplex; see --complement-features.
     Mwal,
     /// Maximum-entropy IRL (Ziebart et al. 2008), discounted; --epsilon is its gradient tolerance.
     Maxent,
@@ -76,7 +77,8 @@ struct LearnArgs {
     /// Which version of step 2.
     #[arg(long, value_enum, default_value_t = MethodArg::Projection)]
     method: MethodArg,
-    /// Stop when t <= epsilon (unscaled feature expectations); 0 runs all iterations.
+    /// Stop when t <= epsilon (unscaled feature expectations); with 0, only an exact
+    /// match (t = 0, after which w = 0 plans nothing) stops before --max-iterations.
     /// For mwal its accuracy (positive), for maxent its gradient tolerance.
     #[arg(long, default_value_t = irl::Config::default().epsilon, allow_hyphen_values = true)]
     epsilon: f64,
@@ -92,6 +94,11 @@ struct LearnArgs {
     /// that certifies nothing: every policy is within 2 max|R| / (1 - gamma)).
     #[arg(long, default_value_t = solvers::ValueIteration::default().tolerance, allow_hyphen_values = true)]
     planner_tolerance: f64,
+    /// For lpal and mwal, which assume true weights in the simplex (w* >= 0, sum 1):
+    /// learn on the features [phi, 1 - phi] instead, which covers signed weights. Every
+    /// vector printed then has 2k entries, the complements after the features.
+    #[arg(long)]
+    complement_features: bool,
     /// Print exactly one JSON object with the whole run on stdout.
     #[arg(long)]
     json: bool,
@@ -310,10 +317,25 @@ fn solve(args: &SolveArgs) -> Result<(), Failure> {
     }
 }
 
-/// Bytes a gridworld takes per state in `apprentice gridworld`, at least: about half of
-/// the 1.27 KB measured (peak 332 MB for 512 x 512 with --sparse-features, the MDP and
-/// the JSON text it writes), so that only a size that cannot fit is refused.
-const GRIDWORLD_BYTES_PER_STATE: f64 = 600.0;
+/// Bytes a gridworld takes per state in `apprentice gridworld` (the MDP and the JSON text
+/// it writes), at least: 1297 were measured with --sparse-features at 512 x 512 and at
+/// 1024 x 1024 (peaks of 332 MB and 1.33 GB, `/usr/bin/time -v`, 2026-12-15). The
+/// dense form needs [`GRIDWORLD_BYTES_PER_DENSE_VALUE`] more per feature value. The
+/// bounds are below what was measured, so that a size that fits is not refused; a
+/// bound of half the measured figure let `--size 2048 --sparse-features` under `ulimit
+/// -v 3000000` pass and abort on an allocation (a black-box review).
+const GRIDWORLD_BYTES_PER_STATE: f64 = 1200.0;
+
+/// Bytes a dense feature value adds to [`GRIDWORLD_BYTES_PER_STATE`], at least: 10.8
+/// measured at 256 x 256 (256 features per state, peak 260 MB).
+const GRIDWORLD_BYTES_PER_DENSE_VALUE: f64 = 8.0;
+
+/// Bytes `apprentice sample` takes per step and per trajectory (the trajectories and
+/// the JSON text), at least: 21-23 per step measured with trajectories of 100 to 10^7
+/// steps, and 184 in all per trajectory of one step (peak 1.80 GB for 10^7 of them,
+/// `/usr/bin/time -v`, 2026-12-15).
+const SAMPLE_BYTES_PER_STEP: f64 = 18.0;
+const SAMPLE_BYTES_PER_TRAJECTORY: f64 = 150.0;
 
 /// Refuses work that needs more memory than this machine has in all, saying what needs
 /// it, instead of letting an allocation abort the process. Where the machine's memory
@@ -369,7 +391,8 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
         )));
     }
     let states = (config.size * config.size) as f64;
-    check_memory(GRIDWORLD_BYTES_PER_STATE * states, || {
+    let dense = if args.sparse_features { 0.0 } else { GRIDWORLD_BYTES_PER_DENSE_VALUE * config.n_macrocells() as f64 };
+    check_memory((GRIDWORLD_BYTES_PER_STATE + dense) * states, || {
         format!("--size {}: the gridworld of {} states", config.size, config.size * config.size)
     })?;
     let world = envs_gridworld::Gridworld::new(&config, args.seed).map_err(input)?;
@@ -413,8 +436,8 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
     }
     let file = format::read_mdp(&args.mdp)?;
     let horizon = args.horizon.unwrap_or_else(|| default_horizon(file.mdp.gamma()));
-    match args.trajectories.checked_mul(horizon) {
-        Some(steps) if steps <= MAX_SAMPLE_STEPS => {}
+    let steps = match args.trajectories.checked_mul(horizon) {
+        Some(steps) if steps <= MAX_SAMPLE_STEPS => steps,
         _ => {
             let default = if args.horizon.is_none() { " (the default for this discount)" } else { "" };
             return Err(input(format!(
@@ -422,7 +445,9 @@ fn sample(args: &SampleArgs) -> Result<(), Failure> {
                 args.trajectories
             )));
         }
-    }
+    };
+    let needed = SAMPLE_BYTES_PER_STEP * steps as f64 + SAMPLE_BYTES_PER_TRAJECTORY * args.trajectories as f64;
+    check_memory(needed, || format!("--trajectories {} x --horizon {horizon}: {steps} steps", args.trajectories))?;
     let w = weights(&file, &args.mdp, args.weights.as_deref(), PASS_WEIGHTS)?;
     let reward = reward(&file.mdp, &file.features, &w, args.weights.as_deref().unwrap_or(&args.mdp))?;
     let plan = solvers::optimal_plan(&file.mdp, &reward).map_err(internal)?;
@@ -448,27 +473,55 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
             format::shown(args.planner_tolerance)
         )));
     }
+    if let MethodArg::Mwal = args.method {
+        if args.epsilon <= 0.0 {
+            return Err(input("--epsilon must be positive for mwal"));
+        }
+        if !(1..=irl::MWAL_MAX_ITERATIONS).contains(&args.max_iterations) {
+            return Err(input(format!(
+                "--max-iterations {} is invalid for mwal: its number of rounds T must be from 1 to {}",
+                args.max_iterations,
+                irl::MWAL_MAX_ITERATIONS
+            )));
+        }
+    }
+    if args.complement_features && !matches!(args.method, MethodArg::Lpal | MethodArg::Mwal) {
+        return Err(input(
+            "--complement-features is for --method lpal and mwal, whose weights lie in the simplex; \
+             the other methods take signed weights as they are",
+        ));
+    }
     let started = std::time::Instant::now();
     let file = format::read_mdp(&args.mdp)?;
-    let (mdp, features) = (&file.mdp, &file.features);
+    let mdp = &file.mdp;
+    let complemented;
+    let features = if args.complement_features {
+        let f = &file.features;
+        let rows = match f.kind() {
+            mdp_core::FeatureKind::State => f.n_states(),
+            mdp_core::FeatureKind::StateAction { n_actions } => f.n_states() * n_actions,
+        };
+        let values = rows as f64 * 2.0 * f.n_features() as f64;
+        check_memory(8.0 * values, || {
+            format!("{}: --complement-features makes {values} dense feature values", args.mdp.display())
+        })?;
+        complemented = irl::with_complements(f).map_err(internal)?;
+        &complemented
+    } else {
+        &file.features
+    };
     let k = features.n_features();
-    // The least any method holds: mu_E, a first mu and a first w, k numbers each. (Each
-    // further iteration keeps 16 bytes per feature more, but a run may converge long
-    // before --max-iterations, so that bound would refuse runs that fit.)
-    check_memory(24.0 * k as f64, || {
-        format!(
-            "{}: learning with n_features = {k} (8 bytes per feature for each of mu_E, mu and w)",
-            args.mdp.display()
-        )
-    })?;
+    let (least, why) = least_bytes_per_feature(args);
+    check_memory(least * k as f64, || format!("{}: learning with n_features = {k} ({why})", args.mdp.display()))?;
     let mu_expert = match &args.demos {
         Some(path) => {
-            let trajectories = format::read_demos(path, mdp.n_states(), mdp.n_actions(), k)?;
+            // Their optional `features` field has the file's features, not the complements.
+            let trajectories = format::read_demos(path, mdp.n_states(), mdp.n_actions(), file.features.n_features())?;
             irl::mu_expert_empirical(mdp, features, &trajectories).map_err(input)?
         }
         None => {
             let w = weights(&file, &args.mdp, None, "--exact-expert plans for them; learn from --demos FILE instead")?;
-            let plan = solvers::optimal_plan(mdp, &reward(mdp, features, &w, &args.mdp)?).map_err(internal)?;
+            let plan = solvers::optimal_plan(mdp, &reward(mdp, &file.features, &w, &args.mdp)?).map_err(internal)?;
             irl::mu_expert_exact(mdp, features, &plan.policy).map_err(internal)?
         }
     };
@@ -478,23 +531,17 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
     };
     let scale = 1.0 - mdp.gamma();
     if args.json {
-        let iterations: Vec<serde_json::Value> =
-            report.iterations.iter().map(|(t, w, mu)| serde_json::json!({ "t": t, "w": w, "mu": mu })).collect();
-        let out = serde_json::json!({
-            "method": report.method,
-            "converged": report.converged,
-            "iterations": iterations,
-            "expert_feature_expectations": mu_expert,
-            "policies": report.policies.iter().map(policy_json).collect::<Vec<_>>(),
-            "mixture": { "weights": report.weights, "feature_expectations": report.point },
-            "distance": report.distance,
-        });
-        print(format!("{out}\n").as_bytes())
+        // Serialised straight from the report: a `serde_json::Value` tree holds about 32
+        // bytes per number (MWAL's 100 rounds of 100,000 features peaked at 1.69 GB
+        // through one, at 0.44 GB now, and at 0.17 GB without --json).
+        let mut bytes = serde_json::to_vec(&LearnJson::new(&report, &mu_expert)).map_err(internal)?;
+        bytes.push(b'\n');
+        print(&bytes)
     } else {
         let used = report.weights.iter().filter(|w| **w > 0.0).count();
         let final_t = report.iterations.last().map_or(f64::NAN, |it| it.0);
         let summary = format!(
-            "{}: {} in {:.2} s\n\
+            "{}: {} ({:.2} s)\n\
              final t = {:.6e} ((1 - gamma) t = {:.6e})\n\
              mixture of {used} of {} policies at distance {:.6e} ((1 - gamma) distance = {:.6e}) from mu_E\n",
             report.method,
@@ -507,6 +554,29 @@ fn learn(args: &LearnArgs) -> Result<(), Failure> {
             scale * report.distance,
         );
         print(summary.as_bytes())
+    }
+}
+
+/// The least memory `args.method` needs per feature, and why, so that `learn` refuses a
+/// run that cannot fit at all (a 147-byte file declaring `n_features = 1e8` was killed
+/// by the kernel's OOM killer in LPAL). Each bound is what the method holds whatever
+/// its number of iterations (a run may converge long before `--max-iterations`, so
+/// each further iteration's 16 bytes per feature are not counted) or, for MWAL, which
+/// always runs its `T` rounds, what those rounds keep. The measured figures are peaks
+/// of `/usr/bin/time -v` on a 2-state MDP with 10^6 features, 2026-12-15.
+fn least_bytes_per_feature(args: &LearnArgs) -> (f64, String) {
+    const FIRST: &str = "8 bytes per feature for each of mu_E, mu and w";
+    match args.method {
+        MethodArg::Projection | MethodArg::Maxent => (24.0, FIRST.to_owned()),
+        // Clarabel's cone program over mu^(0) alone: 1003 bytes per feature measured.
+        MethodArg::MaxMargin => (900.0, "at least 900 bytes per feature for the cone program of Eq. 10-12".to_owned()),
+        // Clarabel's linear program, a row per feature: 524 bytes per feature measured.
+        MethodArg::Lpal => (450.0, "at least 450 bytes per feature for the linear program".to_owned()),
+        // Each round's w and mu: 1661 bytes per feature measured for T = 100.
+        MethodArg::Mwal => {
+            let t = args.max_iterations;
+            (24.0 + 16.0 * t as f64, format!("{FIRST}, and 16 bytes per feature for each of its {t} rounds"))
+        }
     }
 }
 
@@ -557,12 +627,23 @@ fn learn_paper(
     let outcome = irl::apprenticeship_observed(mdp, features, mu_expert, &planner, &config, &mut on_iteration)
         .map_err(internal)?;
     let mixture = outcome.mixture().map_err(internal)?;
+    let calls = outcome.iterations.len() - 1;
+    let stopped = match outcome.termination {
+        irl::Termination::Converged => format!("converged (t <= epsilon) after {calls} planner calls"),
+        irl::Termination::NoImprovement => {
+            format!("stopped after {calls} planner calls, no new policy improving along w")
+        }
+        irl::Termination::MaxIterations => format!("stopped after {calls} planner calls (--max-iterations)"),
+    };
+    let converged = outcome.converged();
+    // Moved into the report, not copied.
+    let (iterations, policies) = outcome.iterations.into_iter().map(|it| ((it.t, it.w, it.mu), it.policy)).unzip();
     Ok(LearnReport {
         method: name,
-        converged: outcome.converged(),
-        stopped: format!("{:?} after {} planner calls", outcome.termination, outcome.iterations.len() - 1),
-        iterations: outcome.iterations.iter().map(|it| (it.t, it.w.clone(), it.mu.clone())).collect(),
-        policies: outcome.iterations.into_iter().map(|it| it.policy).collect(),
+        converged,
+        stopped,
+        iterations,
+        policies,
         weights: mixture.weights,
         point: mixture.point,
         distance: mixture.distance,
@@ -585,12 +666,6 @@ fn learn_beyond(
     let outcome = match args.method {
         MethodArg::Lpal => irl::lpal(mdp, features, mu_expert, &irl::LpalConfig::default()),
         MethodArg::Mwal => {
-            if args.epsilon <= 0.0 {
-                return Err(input("--epsilon must be positive for mwal"));
-            }
-            if args.max_iterations == 0 {
-                return Err(input("--max-iterations must be at least 1 for mwal (its number of rounds T)"));
-            }
             let config = irl::MwalConfig { epsilon: args.epsilon, iterations: Some(args.max_iterations) };
             irl::mwal(mdp, features, mu_expert, &planner(args), &config)
         }
@@ -615,26 +690,72 @@ fn learn_beyond(
         converged: outcome.converged,
         stopped: format!(
             "{} after {} {unit}",
-            if outcome.converged { "Converged" } else { "Stopped" },
+            if outcome.converged { "converged" } else { "stopped" },
             outcome.iterations
         ),
-        iterations: outcome.history.iter().map(|h| (h.t, h.w.clone(), h.mu.clone())).collect(),
         point: outcome.point(),
         distance: outcome.distance(),
+        iterations: outcome.history.into_iter().map(|h| (h.t, h.w, h.mu)).collect(),
         weights: outcome.weights,
         policies: outcome.policies,
     })
 }
 
-/// A policy as JSON: action indices if deterministic, else one probability row per state.
-fn policy_json(policy: &mdp_core::Policy) -> serde_json::Value {
-    match policy.as_deterministic() {
-        Some(actions) => serde_json::json!(actions),
-        None => {
-            let rows: Vec<Vec<f64>> = (0..policy.n_states())
-                .map(|s| (0..policy.n_actions()).map(|a| policy.probability(s, a)).collect())
-                .collect();
-            serde_json::json!(rows)
+/// `learn --json`'s object (docs/formats.md), its keys in alphabetical order at every
+/// level, as `serde_json` orders a map.
+#[derive(serde::Serialize)]
+struct LearnJson<'a> {
+    converged: bool,
+    distance: f64,
+    expert_feature_expectations: &'a [f64],
+    iterations: Vec<IterationJson<'a>>,
+    method: &'static str,
+    mixture: MixtureJson<'a>,
+    policies: Vec<PolicyJson<'a>>,
+}
+
+#[derive(serde::Serialize)]
+struct IterationJson<'a> {
+    mu: &'a [f64],
+    t: f64,
+    w: &'a [f64],
+}
+
+#[derive(serde::Serialize)]
+struct MixtureJson<'a> {
+    feature_expectations: &'a [f64],
+    weights: &'a [f64],
+}
+
+impl<'a> LearnJson<'a> {
+    fn new(report: &'a LearnReport, mu_expert: &'a [f64]) -> Self {
+        Self {
+            converged: report.converged,
+            distance: report.distance,
+            expert_feature_expectations: mu_expert,
+            iterations: report.iterations.iter().map(|(t, w, mu)| IterationJson { mu, t: *t, w }).collect(),
+            method: report.method,
+            mixture: MixtureJson { feature_expectations: &report.point, weights: &report.weights },
+            policies: report.policies.iter().map(PolicyJson).collect(),
         }
+    }
+}
+
+/// A policy as JSON: action indices if deterministic, else one probability row per state.
+struct PolicyJson<'a>(&'a mdp_core::Policy);
+
+impl serde::Serialize for PolicyJson<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeSeq;
+        let policy = self.0;
+        if let Some(actions) = policy.as_deterministic() {
+            return actions.serialize(serializer);
+        }
+        let mut rows = serializer.serialize_seq(Some(policy.n_states()))?;
+        for s in 0..policy.n_states() {
+            let row: Vec<f64> = (0..policy.n_actions()).map(|a| policy.probability(s, a)).collect();
+            rows.serialize_element(&row)?;
+        }
+        rows.end()
     }
 }

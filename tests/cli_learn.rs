@@ -186,7 +186,16 @@ fn readable_progress_without_json() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.lines().filter(|l| l.starts_with("policy")).count() >= 2, "{stderr}");
     assert!(stderr.contains("elapsed"));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("distance"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("distance"));
+    // How the run ended, in words (it printed `MaxIterations`, the enum's name, before).
+    let first = stdout.lines().next().unwrap();
+    let calls = stderr.lines().filter(|l| l.starts_with("policy")).count() - 1;
+    let ends = [
+        format!("projection: stopped after {calls} planner calls (--max-iterations) ("),
+        format!("projection: stopped after {calls} planner calls, no new policy improving along w ("),
+    ];
+    assert!(ends.iter().any(|e| first.starts_with(e.as_str())), "{first}");
 }
 
 #[test]
@@ -277,7 +286,11 @@ fn bad_demonstrations_and_flags() {
     );
     check_input_error(
         &["learn", "--mdp", &mdp, "--exact-expert", "--method", "mwal", "--epsilon", "0.1", "--max-iterations", "0"],
-        &["--max-iterations must be at least 1 for mwal"],
+        &["--max-iterations 0 is invalid for mwal: its number of rounds T must be from 1 to 1000000"],
+    );
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--exact-expert", "--method", "mwal", "--max-iterations", "1000001"],
+        &["--max-iterations 1000001 is invalid for mwal"],
     );
     let mut no_weights = file.clone();
     no_weights.as_object_mut().unwrap().remove("reward_weights");
@@ -346,4 +359,91 @@ fn the_methods_beyond_the_paper_fill_the_same_json() {
             assert!(distance(&mu_e, &point) < 0.05, "{method}: distance {}", distance(&mu_e, &point));
         }
     }
+}
+
+/// LPAL and MWAL assume `w*` in the simplex; `--complement-features` runs them on
+/// `[phi, 1 - phi]` (irl's `with_complements`), which covers signed weights: a margin
+/// `m` over the `2k` features gives `(1 - gamma) w . (mu - mu_E) >= ||w||_1 m` for every
+/// signed `w` (irl::beyond's documentation). Checked against the expert's value from
+/// the LP of Bellman's equations, with every policy's `mu` recomputed densely.
+#[test]
+fn complement_features_cover_signed_weights() {
+    let file = random_mdp(31, 12, 3, 3, 0.9);
+    let (k, gamma) = (3, 0.9);
+    let w = floats(&file["reward_weights"]);
+    assert!(w.iter().any(|x| *x < 0.0), "the test needs a signed w*");
+    let expert: f64 = {
+        let mdp = common::dense(&file, &w);
+        common::lp_optimal_values(&mdp).iter().zip(&mdp.initial).map(|(v, d)| v * d).sum()
+    };
+    let l1: f64 = w.iter().map(|x| x.abs()).sum();
+    // The width of a converged run's certified bracket on the game value: LPAL's 1e-6,
+    // MWAL's (1 - gamma) epsilon.
+    for (method, epsilon, width) in [("lpal", "0.1", 1e-6), ("mwal", "0.5", (1.0 - gamma) * 0.5)] {
+        let run = learn(
+            &file,
+            &[
+                "--exact-expert",
+                "--method",
+                method,
+                "--complement-features",
+                "--epsilon",
+                epsilon,
+                "--max-iterations",
+                "400",
+            ],
+        );
+        let out = &run.out;
+        assert!(out["converged"].as_bool().unwrap(), "{method} did not converge");
+        let mu_e = floats(&out["expert_feature_expectations"]);
+        let point = floats(&out["mixture"]["feature_expectations"]);
+        assert_eq!((mu_e.len(), point.len()), (2 * k, 2 * k));
+        // The complements' expectations: every visitation sums to 1 / (1 - gamma).
+        for i in 0..k {
+            assert!((mu_e[k + i] - (1.0 / (1.0 - gamma) - mu_e[i])).abs() < 1e-9);
+            assert!((point[k + i] - (1.0 / (1.0 - gamma) - point[i])).abs() < 1e-9);
+        }
+        // The mixture's value for the signed w*, from the printed policies.
+        let lambda = floats(&out["mixture"]["weights"]);
+        let mut value = 0.0;
+        for (policy, l) in out["policies"].as_array().unwrap().iter().zip(&lambda) {
+            let rows: Vec<Vec<f64>> = match policy.as_array().unwrap().first() {
+                Some(Value::Array(_)) => policy.as_array().unwrap().iter().map(floats).collect(),
+                _ => {
+                    indices(policy).into_iter().map(|a| (0..3).map(|b| f64::from(u8::from(a == b))).collect()).collect()
+                }
+            };
+            let mu = common::dense_feature_expectations_stochastic(&file, &rows);
+            value += l * w.iter().zip(&mu).map(|(a, b)| a * b).sum::<f64>();
+        }
+        // Converged: the margin is within `width` of the game's value, 0 here (mu_E is
+        // attainable), so it is at least `-width`.
+        let slack = l1 * width;
+        let gap = (1.0 - gamma) * (value - expert);
+        assert!(gap >= -slack - 1e-9, "{method}: (1 - gamma) (value - expert) = {gap}, allowed -{slack}");
+    }
+    // docs/formats.md's example (tests/fixtures/signed_weight.json: one feature,
+    // w* = -1): without the flag LPAL maximises the feature and reports convergence.
+    let fixture: Value = serde_json::from_str(include_str!("fixtures/signed_weight.json")).unwrap();
+    let value_of = |args: &[&str]| {
+        let out = learn(&fixture, args).out;
+        let rows: Vec<Vec<f64>> = out["policies"][0].as_array().unwrap().iter().map(floats).collect();
+        (-common::dense_feature_expectations_stochastic(&fixture, &rows)[0], out["converged"].as_bool().unwrap())
+    };
+    let expert: f64 = {
+        let mdp = common::dense(&fixture, &[-1.0]);
+        common::lp_optimal_values(&mdp).iter().zip(&mdp.initial).map(|(v, d)| v * d).sum()
+    };
+    assert!((expert - -0.9545).abs() < 1e-4, "{expert}");
+    let (plain, converged) = value_of(&["--exact-expert", "--method", "lpal"]);
+    assert!(converged && (plain - -8.084).abs() < 1e-3, "{plain}");
+    let (complemented, _) = value_of(&["--exact-expert", "--method", "lpal", "--complement-features"]);
+    assert!((complemented - expert).abs() < 1e-6, "{complemented} against {expert}");
+    // The paper's methods take signed weights as they are.
+    let dir = scratch();
+    let mdp = write(dir.path(), "mdp.json", &file.to_string());
+    check_input_error(
+        &["learn", "--mdp", &mdp, "--exact-expert", "--complement-features"],
+        &["--complement-features is for --method lpal and mwal"],
+    );
 }

@@ -207,3 +207,64 @@ fn work_larger_than_the_machine_is_refused_not_aborted() {
         &["wide.json", "n_features = 4294967295", "GB of memory this process may use"],
     );
 }
+
+/// `apprentice` run with its address space limited to `kib` KiB (`ulimit -v`, one of the
+/// limits `memory::available` reads).
+fn run_limited(kib: u64, args: &[&str]) -> std::process::Output {
+    std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {kib} && exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_apprentice"))
+        .args(args)
+        .output()
+        .expect("sh runs")
+}
+
+/// Work between the old lower bounds and what it really takes was tried and aborted on
+/// an allocation under `ulimit -v` (a black-box review: `gridworld --size 2048
+/// --sparse-features` in 3 GB, `sample` of 10^8 steps in 1 GB, LPAL and max-margin
+/// with 10^7 features in 3 GB). Each is now refused up front; what fits still runs.
+#[test]
+fn work_larger_than_an_address_space_limit_is_refused_not_aborted() {
+    let dir = scratch();
+    let out = dir.path().join("out.json");
+    let out = out.to_str().unwrap();
+    let limit = 3_000_000;
+    let refused = |kib: u64, args: &[&str], needles: &[&str]| {
+        let run = run_limited(kib, args);
+        common::check_refused(&run, &format!("{args:?} under ulimit -v {kib}"), needles);
+        assert!(!std::path::Path::new(out).exists(), "{args:?}: no file is written");
+    };
+    refused(
+        limit,
+        &["gridworld", "--size", "2048", "--sparse-features", "--out", out],
+        &["--size 2048", "needs at least 5.0 GB", "GB of memory this process may use"],
+    );
+    let mdp = write(dir.path(), "mdp.json", &random_mdp(3, 4, 2, 2, 0.9).to_string());
+    refused(
+        1_000_000,
+        &["sample", "--mdp", &mdp, "--trajectories", "1", "--horizon", "100000000", "--out", out],
+        &["--trajectories 1 x --horizon 100000000", "needs at least 1.8 GB"],
+    );
+    // Two states, 10^7 features (the file is small: the features are sparse).
+    let wide = json!({
+        "states": 2, "actions": 1, "discount": 0.9, "initial": [1, 0],
+        "transitions": [[0, 0, 1, 1], [1, 0, 0, 1]],
+        "features": {"n_features": 10_000_000, "rows": [[[0, 1.0]], []]},
+    });
+    let wide = write(dir.path(), "wide.json", &wide.to_string());
+    let demos = write(dir.path(), "demos.json", r#"{"trajectories": [{"states": [0, 1]}]}"#);
+    for (method, needle) in [
+        ("lpal", "at least 450 bytes per feature for the linear program) needs at least 4.5 GB"),
+        ("max-margin", "at least 900 bytes per feature for the cone program of Eq. 10-12) needs at least 9.0 GB"),
+        ("mwal", "16 bytes per feature for each of its 100 rounds) needs at least 16.2 GB"),
+    ] {
+        let args = ["learn", "--mdp", &wide, "--demos", &demos, "--method", method];
+        let run = run_limited(limit, &args);
+        common::check_refused(&run, method, &["wide.json: learning with n_features = 10000000", needle]);
+        assert!(run.stdout.is_empty());
+    }
+    // The projection method holds three vectors of 10^7 numbers, and runs.
+    let run = run_limited(limit, &["learn", "--mdp", &wide, "--demos", &demos, "--method", "projection"]);
+    assert!(run.status.success(), "projection: {}", String::from_utf8_lossy(&run.stderr));
+}

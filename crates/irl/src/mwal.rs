@@ -128,7 +128,12 @@ pub fn mwal(
         return Err(IrlError::Config {
             name: "iterations",
             value: t_max as f64,
-            why: "more than MWAL_MAX_ITERATIONS planner calls: set MwalConfig::iterations",
+            why: match config.iterations {
+                Some(_) => "more than MWAL_MAX_ITERATIONS (1000000) rounds",
+                None => {
+                    "the paper's T for this epsilon is more than MWAL_MAX_ITERATIONS (1000000): set MwalConfig::iterations"
+                }
+            },
         });
     }
     let beta = 1.0 / (1.0 + (2.0 * (k as f64).ln() / t_max as f64).sqrt());
@@ -202,5 +207,18 @@ mod tests {
         assert!(MwalConfig { iterations: Some(0), ..MwalConfig::default() }.validate().is_err());
         assert!(MwalConfig { epsilon: 0.0, ..MwalConfig::default() }.validate().is_err());
         assert!(mwal_iterations(64, 0.99, 0.1) > MWAL_MAX_ITERATIONS);
+    }
+
+    #[test]
+    fn too_many_rounds_are_refused_with_the_limit() {
+        let (mdp, features) = crate::test_support::two_states();
+        let mu = vec![1.0; features.n_features()];
+        let planner = solvers::ValueIteration::default();
+        let limit = MWAL_MAX_ITERATIONS.to_string();
+        for (iterations, says) in [(Some(MWAL_MAX_ITERATIONS + 1), "rounds"), (None, "set MwalConfig::iterations")] {
+            let config = MwalConfig { epsilon: 1e-3, iterations };
+            let error = mwal(&mdp, &features, &mu, &planner, &config).unwrap_err().to_string();
+            assert!(error.contains(&limit) && error.contains(says), "{error}");
+        }
     }
 }
