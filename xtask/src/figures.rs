@@ -72,8 +72,9 @@ pub struct Args {
     /// Output directory (default docs/figures, or target/figures-quick with --quick).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Run only every N-th run starting at I (for batch systems); merge by
-    /// concatenating the runs.jsonl files and running again without --shard.
+    /// Run only every N-th run of Figures 3 and 4 starting at I (for batch systems);
+    /// merge by concatenating the runs.jsonl files and running again without --shard,
+    /// which also makes Table 1.
     #[arg(long)]
     shard: Option<Shard>,
 }
@@ -86,6 +87,9 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
         None if args.quick => crate::workspace_root().join("target/figures-quick"),
         None => crate::workspace_root().join("docs/figures"),
     };
+    if out.exists() && !out.is_dir() {
+        return Err(format!("--out {}: not a directory (the outputs are written into a directory)", out.display()));
+    }
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     let store = Store::open(&out.join("runs.jsonl"))?;
     let mut timings = Vec::new();
@@ -121,11 +125,18 @@ pub fn reproduce(args: &Args) -> Result<(), String> {
         }
         timings.push(("fig4", t.elapsed().as_secs_f64()));
     }
-    // Table 1 is five runs of a different kind; under --shard only shard 0 makes it.
-    if args.only.is_none_or(|o| o == Only::Table1) && args.shard.is_none_or(|s| s.includes(0)) {
-        let t = Instant::now();
-        crate::table1::reproduce(&out, args.quick)?;
-        timings.push(("table1", t.elapsed().as_secs_f64()));
+    // Table 1 is five runs of a different kind, not kept in runs.jsonl: the merge run
+    // (without --shard) makes it, so no shard spends its time on it.
+    if args.only.is_none_or(|o| o == Only::Table1) {
+        if args.shard.is_some() {
+            eprintln!(
+                "table1: not made under --shard (it is not kept in runs.jsonl); the run that merges the shards makes it"
+            );
+        } else {
+            let t = Instant::now();
+            crate::table1::reproduce(&out, args.quick)?;
+            timings.push(("table1", t.elapsed().as_secs_f64()));
+        }
     }
     if args.only == Some(Only::Fig4Methods) {
         let t = Instant::now();
@@ -365,6 +376,29 @@ mod tests {
         assert!("3/3".parse::<Shard>().is_err());
         assert!("1-3".parse::<Shard>().is_err());
         assert!("a/3".parse::<Shard>().is_err());
+    }
+
+    #[test]
+    fn a_file_as_out_is_refused_and_a_shard_leaves_table1_to_the_merge() {
+        let dir = std::env::temp_dir().join(format!("xtask-out-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("afile");
+        std::fs::write(&file, "kept").unwrap();
+        let args = |out: &std::path::Path, shard: Option<&str>| Args {
+            quick: true,
+            only: Some(Only::Table1),
+            out: Some(out.to_path_buf()),
+            shard: shard.map(|s| s.parse().unwrap()),
+        };
+        let error = reproduce(&args(&file, None)).unwrap_err();
+        assert!(error.contains("afile: not a directory"), "{error}");
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "kept");
+        // Under --shard, Table 1 is not made (by shard 0 either): only runs.jsonl is there.
+        let out = dir.join("shard");
+        reproduce(&args(&out, Some("0/2"))).unwrap();
+        let names: Vec<_> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, ["runs.jsonl"]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
