@@ -60,7 +60,8 @@ fn check_points(mus: &[Vec<f64>], mu_expert: &[f64]) -> Result<usize> {
         return Err(IrlError::Empty("set of feature expectations"));
     }
     for mu in mus {
-        check_length("feature expectations of a policy", mu, k)?;
+        // The expert's length is the one expected: say so, since either may be wrong.
+        check_length("feature expectations of a policy, against the expert's,", mu, k)?;
         check_finite("feature expectations of a policy", mu)?;
         check_not_too_large("feature expectations of a policy", mu)?;
     }
@@ -1033,6 +1034,8 @@ mod tests {
         assert!(matches!(err, IrlError::NonFinite { index: 1, .. }), "{err:?}");
         assert!(matches!(closest_point(&[], &[1.0]), Err(IrlError::Empty(_))));
         assert!(matches!(closest_point(&[vec![1.0]], &[1.0, 2.0]), Err(IrlError::Length { .. })));
+        let message = closest_point(&[vec![1.0, 2.0]], &[1.0]).unwrap_err().to_string();
+        assert_eq!(message, "feature expectations of a policy, against the expert's, has 2 entries, expected 1");
         // Finite points whose distances overflow: an error, not `distance: inf`.
         let err = closest_point(&[vec![1e300, -1e300], vec![0.0, 0.0]], &[-1e300, 1e300]).unwrap_err();
         assert!(matches!(err, IrlError::TooLarge { index: 0, .. }), "{err:?}");

@@ -69,32 +69,43 @@
 //!
 //! # Example
 //! ```
-//! use envs_gridworld::{Gridworld, GridworldConfig};
 //! use irl::{Config, Method, apprenticeship, mu_expert_exact};
+//! use mdp_core::{Features, TabularMdp, Transition, dot};
 //! use solvers::{Planner, PolicyIteration};
 //!
-//! let world = Gridworld::new(&GridworldConfig { size: 16, macrocell: 4, ..Default::default() }, 2)?;
-//! let (mdp, phi) = (world.mdp(), world.features());
+//! // A ring of 8 states: action 0 steps left, action 1 right, each with probability
+//! // 0.8 (else the agent stays put). The features say which quarter of the ring the
+//! // agent is in.
+//! let n = 8;
+//! let mut transitions = Vec::new();
+//! for s in 0..n {
+//!     for (action, next) in [(0, (s + n - 1) % n), (1, (s + 1) % n)] {
+//!         transitions.push(Transition { state: s, action, next_state: next, probability: 0.8 });
+//!         transitions.push(Transition { state: s, action, next_state: s, probability: 0.2 });
+//!     }
+//! }
+//! let mdp = TabularMdp::new(n, 2, 0.9, vec![1.0 / n as f64; n], transitions)?;
+//! let quarters: Vec<f64> = (0..n).flat_map(|s| (0..4).map(move |j| f64::from(u8::from(s / 2 == j)))).collect();
+//! let phi = Features::state(n, 4, quarters)?;
+//! let w_true = [0.1, -0.6, 0.3, 0.0]; // ||w*||_2 <= 1, unknown to the learner
 //! let planner = PolicyIteration::default();
 //!
 //! // The expert is optimal for the true reward; mu_E is exact.
-//! let expert = planner.plan(mdp, &phi.reward(world.true_weights())?, None)?.policy;
-//! let mu_expert = mu_expert_exact(mdp, phi, &expert)?;
+//! let expert = planner.plan(&mdp, &phi.reward(&w_true)?, None)?.policy;
+//! let mu_expert = mu_expert_exact(&mdp, &phi, &expert)?;
 //!
-//! // gamma = 0.99, so values (and mu) reach 100: epsilon = 0.3 is 3e-3 of that.
-//! let config = Config { method: Method::Projection, epsilon: 0.3, ..Config::default() };
-//! let outcome = apprenticeship(mdp, phi, &mu_expert, &planner, &config)?;
+//! // gamma = 0.9, so values (and mu) reach 10: epsilon = 0.01 is 1e-3 of that.
+//! let config = Config { method: Method::Projection, epsilon: 0.01, ..Config::default() };
+//! let outcome = apprenticeship(&mdp, &phi, &mu_expert, &planner, &config)?;
 //! assert!(outcome.converged());
 //! assert!(outcome.iterations.windows(2).all(|p| p[1].t <= p[0].t));
 //!
-//! // The output mixture: at most k + 1 = 17 policies, within epsilon of mu_E, hence
+//! // The output mixture: at most k + 1 = 5 policies, within epsilon of mu_E, hence
 //! // within epsilon of the expert's value for the true reward (Eq. 6-9).
 //! let learned = outcome.mixture()?;
-//! assert!(learned.distance <= 0.3);
-//! assert!(learned.mixture.policies().len() <= 17);
-//! let w = world.true_weights();
-//! let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-//! assert!((dot(w, &learned.point) - dot(w, &mu_expert)).abs() <= 0.3);
+//! assert!(learned.distance <= 0.01);
+//! assert!(learned.mixture.policies().len() <= 5);
+//! assert!((dot(&w_true, &learned.point) - dot(&w_true, &mu_expert)).abs() <= 0.01);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 

@@ -179,7 +179,10 @@ pub enum SolverError {
         value: f64,
     },
     /// The iteration limit was hit before the stopping rule held.
-    #[error("{planner} did not converge in {iterations} iterations (bound {bound:e} above tolerance {tolerance:e})")]
+    #[error(
+        "{planner} did not converge in {iterations} iterations: its certified bound {bound:e} is above the target \
+         {tolerance:e} (both in the values' units, not relative)"
+    )]
     NotConverged {
         /// Planner name.
         planner: &'static str,
@@ -188,7 +191,8 @@ pub enum SolverError {
         /// The certified bound reached (for value iteration, the larger of its policy and
         /// value bounds at the last check).
         bound: f64,
-        /// The bound asked for.
+        /// The bound asked for, in the values' units (a planner's relative `tolerance`
+        /// times its scale, e.g. `max|R| / (1 - gamma)` for value iteration).
         tolerance: f64,
     },
 }
