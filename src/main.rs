@@ -326,6 +326,12 @@ fn solve(args: &SolveArgs) -> Result<(), Failure> {
 /// -v 3000000` pass and abort on an allocation (a black-box review).
 const GRIDWORLD_BYTES_PER_STATE: f64 = 1200.0;
 
+/// [`GRIDWORLD_BYTES_PER_STATE`] for `--slip 0`, where each action has one successor
+/// instead of four: 649 measured with --sparse-features at 512 x 512, and 617 with 4
+/// dense features (a review found the bound for slip refused `--size 1024 --slip 0
+/// --sparse-features` under `ulimit -v 1000000`, which fits).
+const GRIDWORLD_BYTES_PER_STATE_WITHOUT_SLIP: f64 = 560.0;
+
 /// Bytes a dense feature value adds to [`GRIDWORLD_BYTES_PER_STATE`], at least: 10.8
 /// measured at 256 x 256 (256 features per state, peak 260 MB).
 const GRIDWORLD_BYTES_PER_DENSE_VALUE: f64 = 8.0;
@@ -392,7 +398,8 @@ fn gridworld(args: &GridworldArgs) -> Result<(), Failure> {
     }
     let states = (config.size * config.size) as f64;
     let dense = if args.sparse_features { 0.0 } else { GRIDWORLD_BYTES_PER_DENSE_VALUE * config.n_macrocells() as f64 };
-    check_memory((GRIDWORLD_BYTES_PER_STATE + dense) * states, || {
+    let per_state = if config.slip == 0.0 { GRIDWORLD_BYTES_PER_STATE_WITHOUT_SLIP } else { GRIDWORLD_BYTES_PER_STATE };
+    check_memory((per_state + dense) * states, || {
         format!("--size {}: the gridworld of {} states", config.size, config.size * config.size)
     })?;
     let world = envs_gridworld::Gridworld::new(&config, args.seed).map_err(input)?;

@@ -233,14 +233,7 @@ fn bad_npz_files() {
     // A header claiming 3.2 GB over no data: refused from the shape where the process
     // may not have that much (here under `ulimit -v`), else as truncated.
     check("bad_huge.npz", &["array P: holds fewer values than its shape [1, 20000, 20000] needs"]);
-    let limited = std::process::Command::new("sh")
-        .arg("-c")
-        .arg(format!(
-            "ulimit -v 2000000 && exec {} solve --mdp {fixtures}/bad_huge.npz",
-            env!("CARGO_BIN_EXE_apprentice")
-        ))
-        .output()
-        .unwrap();
+    let limited = common::run_limited(2_000_000, &["solve", "--mdp", &format!("{fixtures}/bad_huge.npz")]);
     let stderr = String::from_utf8_lossy(&limited.stderr);
     assert_eq!(limited.status.code(), Some(2), "{stderr}");
     assert!(

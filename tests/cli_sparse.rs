@@ -208,18 +208,6 @@ fn work_larger_than_the_machine_is_refused_not_aborted() {
     );
 }
 
-/// `apprentice` run with its address space limited to `kib` KiB (`ulimit -v`, one of the
-/// limits `memory::available` reads).
-fn run_limited(kib: u64, args: &[&str]) -> std::process::Output {
-    std::process::Command::new("sh")
-        .arg("-c")
-        .arg(format!("ulimit -v {kib} && exec \"$0\" \"$@\""))
-        .arg(env!("CARGO_BIN_EXE_apprentice"))
-        .args(args)
-        .output()
-        .expect("sh runs")
-}
-
 /// Work between the old lower bounds and what it really takes was tried and aborted on
 /// an allocation under `ulimit -v` (a black-box review: `gridworld --size 2048
 /// --sparse-features` in 3 GB, `sample` of 10^8 steps in 1 GB, LPAL and max-margin
@@ -231,7 +219,7 @@ fn work_larger_than_an_address_space_limit_is_refused_not_aborted() {
     let out = out.to_str().unwrap();
     let limit = 3_000_000;
     let refused = |kib: u64, args: &[&str], needles: &[&str]| {
-        let run = run_limited(kib, args);
+        let run = common::run_limited(kib, args);
         common::check_refused(&run, &format!("{args:?} under ulimit -v {kib}"), needles);
         assert!(!std::path::Path::new(out).exists(), "{args:?}: no file is written");
     };
@@ -260,11 +248,19 @@ fn work_larger_than_an_address_space_limit_is_refused_not_aborted() {
         ("mwal", "16 bytes per feature for each of its 100 rounds) needs at least 16.2 GB"),
     ] {
         let args = ["learn", "--mdp", &wide, "--demos", &demos, "--method", method];
-        let run = run_limited(limit, &args);
+        let run = common::run_limited(limit, &args);
         common::check_refused(&run, method, &["wide.json: learning with n_features = 10000000", needle]);
         assert!(run.stdout.is_empty());
     }
+    // A gridworld without slip needs half as much (one successor per action instead of
+    // four): 1024 x 1024 fits in 1 GB, and is written (a review found it refused).
+    let run = common::run_limited(
+        1_000_000,
+        &["gridworld", "--size", "1024", "--slip", "0", "--sparse-features", "--out", out],
+    );
+    assert!(run.status.success(), "slip 0: {}", String::from_utf8_lossy(&run.stderr));
+    std::fs::remove_file(out).unwrap();
     // The projection method holds three vectors of 10^7 numbers, and runs.
-    let run = run_limited(limit, &["learn", "--mdp", &wide, "--demos", &demos, "--method", "projection"]);
+    let run = common::run_limited(limit, &["learn", "--mdp", &wide, "--demos", &demos, "--method", "projection"]);
     assert!(run.status.success(), "projection: {}", String::from_utf8_lossy(&run.stderr));
 }

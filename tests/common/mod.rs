@@ -30,6 +30,18 @@ pub fn run(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_apprentice")).args(args).output().expect("the binary runs")
 }
 
+/// `apprentice` run with its address space limited to `kib` KiB (`ulimit -v`, one of the
+/// limits the binary's memory checks read).
+pub fn run_limited(kib: u64, args: &[&str]) -> Output {
+    Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {kib} && exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_apprentice"))
+        .args(args)
+        .output()
+        .expect("sh runs")
+}
+
 /// Runs `apprentice`, expecting success, and returns stdout.
 #[track_caller]
 pub fn run_ok(args: &[&str]) -> String {
