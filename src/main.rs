@@ -53,10 +53,11 @@ enum MethodArg {
     Projection,
     /// Sec. 3, Eq. 10-12: the max-margin method (a second-order cone program).
     MaxMargin,
-    /// LPAL (Syed, Bowling & Schapire 2008): the dual LP of Sec. 6 over visitation rates.
+    /// LPAL (Syed, Bowling & Schapire 2008): the dual LP of Sec. 6 over visitation rates;
+    /// assumes true weights in the simplex (see --complement-features).
     Lpal,
-    /// MWAL (Syed & Schapire 2007): multiplicative weights; --max-iterations is its T.
-    /// LPAL and MWAL assume true weights in the simplex; see --complement-features.
+    /// MWAL (Syed & Schapire 2007): multiplicative weights; --max-iterations is its T;
+    /// assumes true weights in the simplex (see --complement-features).
     Mwal,
     /// Maximum-entropy IRL (Ziebart et al. 2008), discounted; --epsilon is its gradient tolerance.
     Maxent,
@@ -82,7 +83,8 @@ struct LearnArgs {
     /// For mwal its accuracy (positive), for maxent its gradient tolerance.
     #[arg(long, default_value_t = irl::Config::default().epsilon, allow_hyphen_values = true)]
     epsilon: f64,
-    /// Most planner calls.
+    /// Most planner calls (for mwal its number of rounds T, from 1 to 1000000; for
+    /// maxent its number of gradient steps).
     #[arg(long, default_value_t = irl::Config::default().max_iterations, allow_hyphen_values = true)]
     max_iterations: usize,
     /// Seed of the random initial policy pi^(0).

@@ -292,6 +292,8 @@ fn bad_demonstrations_and_flags() {
         &["learn", "--mdp", &mdp, "--exact-expert", "--method", "mwal", "--max-iterations", "1000001"],
         &["--max-iterations 1000001 is invalid for mwal"],
     );
+    // The help gives the same range as the refusal.
+    assert!(run_ok(&["learn", "--help"]).contains("T, from 1 to 1000000"));
     let mut no_weights = file.clone();
     no_weights.as_object_mut().unwrap().remove("reward_weights");
     let path = write(dir.path(), "nw.json", &no_weights.to_string());
