@@ -40,7 +40,6 @@ pub fn mu_expert_empirical(mdp: &TabularMdp, features: &Features, demonstrations
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learn::ITERATIVE_MU_MIN_STATES;
     use crate::test_support::two_states;
     use mdp_core::{MdpError, epsilon_horizon, feature_expectations, sample_trajectories};
     use rand::{SeedableRng, rngs::StdRng};
@@ -56,7 +55,7 @@ mod tests {
         let config = GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() };
         let world = Gridworld::new(&config, 2).unwrap();
         let (mdp, phi) = (world.mdp(), world.features());
-        assert!(mdp.n_states() >= ITERATIVE_MU_MIN_STATES);
+        assert!(mdp.n_states() >= MuSolver::ITERATIVE_MIN_STATES);
         let reward = phi.reward(world.true_weights()).unwrap();
         let expert = solvers::optimal_plan(mdp, &reward).unwrap().policy;
         let mu = mu_expert_exact(mdp, phi, &expert).unwrap();

@@ -349,11 +349,6 @@ pub(crate) fn check_mu_expert(mu_expert: &[f64], k: usize) -> Result<()> {
     check_not_too_large("expert feature expectations", mu_expert)
 }
 
-/// MDPs with at least this many states get their feature expectations from the
-/// iterative (multigrid) evaluator; smaller ones from the sparse LU
-/// ([`mdp_core::MuSolver`]'s rule).
-pub(crate) const ITERATIVE_MU_MIN_STATES: usize = MuSolver::ITERATIVE_MIN_STATES;
-
 /// The certified relative accuracy of iterative feature expectations: the visitation is
 /// within `MU_TOLERANCE / (1 - gamma)` of the exact one in the 1-norm, so every entry of
 /// `mu` is within `MU_TOLERANCE * max phi / (1 - gamma)` of its exact value (about 1e-8 at
@@ -473,7 +468,7 @@ mod tests {
         let config = GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() };
         let world = Gridworld::new(&config, 4).unwrap();
         let (mdp, phi) = (world.mdp(), world.features());
-        assert!(mdp.n_states() >= ITERATIVE_MU_MIN_STATES);
+        assert!(mdp.n_states() >= MuSolver::ITERATIVE_MIN_STATES);
         let planner = ValueIteration::default();
         let expert = planner.plan(mdp, &phi.reward(world.true_weights()).unwrap(), None).unwrap().policy;
         let mu_expert = feature_expectations(mdp, phi, &expert).unwrap();

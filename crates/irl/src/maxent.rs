@@ -64,12 +64,14 @@
 
 use std::collections::VecDeque;
 
-use mdp_core::{Evaluator, Features, IterativeEvaluator, Policy, Reward, TabularMdp, dot, features_from_visitation};
+use mdp_core::{
+    Evaluator, Features, IterativeEvaluator, MuSolver, Policy, Reward, TabularMdp, dot, features_from_visitation,
+};
 use solvers::SolverError;
 
 use crate::beyond::{BeyondIteration, BeyondMethod, BeyondOutcome, check_inputs, distance};
 use crate::error::{IrlError, Result, check_finite, check_length};
-use crate::learn::{ITERATIVE_MU_MIN_STATES, MU_TOLERANCE};
+use crate::learn::MU_TOLERANCE;
 
 /// Most soft policy-iteration steps of one [`soft_plan`].
 pub const SOFT_MAX_ITERATIONS: usize = 200;
@@ -190,7 +192,7 @@ const FINAL_FRACTION: f64 = 0.1;
 const FORCING: f64 = 0.1;
 
 /// How each soft policy-iteration step evaluates its policy: one sparse LU (exact) on
-/// MDPs of fewer than [`ITERATIVE_MU_MIN_STATES`] states, the multigrid-preconditioned
+/// MDPs of fewer than [`MuSolver::ITERATIVE_MIN_STATES`] states, the multigrid-preconditioned
 /// iterative solve (certified by its residual) on larger ones.
 enum SoftEvaluator<'m> {
     Exact(Evaluator<'m>),
@@ -199,7 +201,7 @@ enum SoftEvaluator<'m> {
 
 impl<'m> SoftEvaluator<'m> {
     fn new(mdp: &'m TabularMdp) -> Result<Self> {
-        Ok(if mdp.n_states() >= ITERATIVE_MU_MIN_STATES {
+        Ok(if mdp.n_states() >= MuSolver::ITERATIVE_MIN_STATES {
             SoftEvaluator::Iterative(Box::new(IterativeEvaluator::new(mdp)))
         } else {
             SoftEvaluator::Exact(Evaluator::new(mdp)?)
@@ -489,7 +491,7 @@ mod tests {
     fn large_world() -> Gridworld {
         let world =
             Gridworld::new(&GridworldConfig { size: 64, macrocell: 8, ..GridworldConfig::default() }, 4).unwrap();
-        assert!(world.mdp().n_states() >= ITERATIVE_MU_MIN_STATES);
+        assert!(world.mdp().n_states() >= MuSolver::ITERATIVE_MIN_STATES);
         world
     }
 
